@@ -8,7 +8,6 @@
 
 mod support;
 
-
 use image::RgbImage;
 use rpx_models::dino::{DinoConfig, DinoDescriptor, PatchDescriptors, DEFAULT_OUTPUT};
 use rpx_models::registry::Registry;
@@ -90,5 +89,9 @@ fn matching_table() {
         for output in ["patch_tokens", "layer9_tokens", DEFAULT_OUTPUT] {
             println!("{size}² {output}: mean within one patch {:.3}", mean_within(&rows, output));
         }
+        // The claim behind DEFAULT_OUTPUT, at every size and over all three photos.
+        let default = mean_within(&rows, DEFAULT_OUTPUT);
+        let last = mean_within(&rows, "patch_tokens");
+        assert!(default >= last, "{size}²: {DEFAULT_OUTPUT} ({default:.3}) matches worse than patch_tokens ({last:.3})");
     }
 }
