@@ -97,16 +97,11 @@ fn a_recording_that_fails_half_way_does_not_stop_the_others() {
 }
 
 #[test]
-fn rplusx_has_no_declared_only_stages_left() {
-    // Every R+X stage is implemented now (issue 5): the full pipeline names nothing as "not
-    // implemented", exits 0 without --allow-unimplemented, and a second build does nothing.
+fn rplusx_builds_completely_and_a_second_build_does_nothing() {
     let ws = Workspace::new(1, 30);
     let rplusx = rpx::workspace_root().join("pipelines/rplusx.toml");
-    let p = rpx_compiler::pipeline::Pipeline::load(&rplusx).unwrap();
-    assert!(p.unimplemented().is_empty(), "declared-only stages: {:?}", p.unimplemented());
     let run = ws.run(&["--index", "ix", "build", "--dataset", "d.toml", "--pipeline", rplusx.to_str().unwrap(), "--no-progress"]);
     assert_eq!(run.code, 0, "{}\n{}", run.stdout, run.stderr);
-    assert!(!run.stdout.contains("not implemented"), "{}", run.stdout);
     assert_eq!(run.stage_executed("ingest"), 1);
     assert_eq!(run.stage_executed("hands"), 1);
     let again = ws.run(&["--index", "ix", "build", "--dataset", "d.toml", "--pipeline", rplusx.to_str().unwrap(), "--no-progress"]);

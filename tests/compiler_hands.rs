@@ -35,7 +35,7 @@ fn hands_stage_puts_the_clip_on_the_hand_frames() {
         .arg(&dataset)
         .arg("--pipeline")
         .arg(root.join("pipelines/rplusx.toml"))
-        .args(["--allow-unimplemented", "--no-progress"]));
+        .args(["--no-progress"]));
     assert!(build.contains("clips=1 "), "{build}");
 
     let ix = rpx_core::index::Index::open(&index, Some("photos")).unwrap();
@@ -59,7 +59,7 @@ fn hands_stage_puts_the_clip_on_the_hand_frames() {
     let build_with = |extra: &[&str]| {
         let mut cmd = Command::new(rpx::bin("rpx-build"));
         cmd.current_dir(&root).arg("--index").arg(&index).arg("build").arg("--dataset").arg(&dataset);
-        cmd.arg("--pipeline").arg(root.join("pipelines/rplusx.toml")).args(["--allow-unimplemented", "--no-progress"]).args(extra);
+        cmd.arg("--pipeline").arg(root.join("pipelines/rplusx.toml")).args(["--no-progress"]).args(extra);
         cmd.output().expect("run rpx-build")
     };
     let lite = root.join(".rpx/models/hand_landmark_lite.onnx");

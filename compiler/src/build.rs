@@ -94,8 +94,6 @@ pub struct Pending {
 pub struct BuildReport {
     pub stages: Vec<StageCounts>,
     pub failures: Vec<Failure>,
-    /// (stage instance, note) of stages declared but not implemented.
-    pub unimplemented: Vec<(String, String)>,
     pub pending: Vec<Pending>,
     pub root: Option<ObjectId>,
     pub complete: bool,
@@ -182,12 +180,9 @@ pub fn build(index_dir: &Path, pipeline: &Pipeline, dataset: &Dataset, opts: &Bu
     let store = Store::open(index_dir)?;
     let meta = Meta::open(&index_dir.join("meta.redb"))?;
 
-    // Model files of implemented stages: their hashes go into the addresses.
+    // Model files of every stage: their hashes go into the addresses.
     let mut models = BTreeMap::new();
     for ps in &pipeline.stages {
-        if ps.stage.implemented().is_err() {
-            continue;
-        }
         let mut m = BTreeMap::new();
         for (role, pin) in &ps.models {
             let h = file_hash(&meta, &pin.file, opts.dry_run).map_err(|e| BuildError::Other(format!("{}: stages.{}.models.{role}: {e}", pipeline.file.display(), ps.name)))?;
@@ -228,7 +223,6 @@ pub fn build(index_dir: &Path, pipeline: &Pipeline, dataset: &Dataset, opts: &Bu
     report.failures.sort_by(|a, b| (&a.recording, &a.stage, a.clip).cmp(&(&b.recording, &b.stage, b.clip)));
     report.pending = engine.pending.into_inner().unwrap_or_default();
     report.pending.sort_by(|a, b| (&a.recording, &a.stage, a.clip).cmp(&(&b.recording, &b.stage, b.clip)));
-    report.unimplemented = pipeline.unimplemented().into_iter().map(|(s, n)| (s.to_string(), n.to_string())).collect();
     for (ps, c) in pipeline.stages.iter().zip(&engine.counters) {
         report.stages.push(StageCounts {
             stage: ps.name.clone(),
@@ -239,7 +233,7 @@ pub fn build(index_dir: &Path, pipeline: &Pipeline, dataset: &Dataset, opts: &Bu
             seconds: c.micros.load(Ordering::Relaxed) as f64 * 1e-6,
         });
     }
-    report.complete = report.failures.is_empty() && report.unimplemented.is_empty() && report.blocked() == 0;
+    report.complete = report.failures.is_empty() && report.blocked() == 0;
 
     if report.interrupted || opts.dry_run {
         if !opts.dry_run {
@@ -365,10 +359,6 @@ impl Engine<'_> {
                 }
                 None => return Err(BuildError::Other(format!("stage order: `{inp}` before `{}`", ps.name))),
             }
-        }
-        if let Err(note) = ps.stage.implemented() {
-            self.block(si, 1);
-            return Ok(Done::Unavailable(format!("stage `{}` is not implemented yet ({note})", ps.stage.name())));
         }
         match ps.stage.fanout() {
             Fanout::PerRecording => {

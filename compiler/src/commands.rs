@@ -1,5 +1,5 @@
 //! The `rpx-build` subcommands over the library: each prints its report and returns the process
-//! exit code (0 ok, 1 failures or corruption, 3 unimplemented stages, 130 interrupted), so the
+//! exit code (0 ok, 1 failures or corruption, 130 interrupted), so the
 //! binary stays a thin dispatcher.
 use std::path::Path;
 
@@ -8,7 +8,6 @@ use crate::dataset::Dataset;
 use crate::pipeline::Pipeline;
 
 pub const EXIT_FAILED: i32 = 1;
-pub const EXIT_UNIMPLEMENTED: i32 = 3;
 pub const EXIT_INTERRUPTED: i32 = 130;
 
 /// Load the pipeline and dataset, applying `ROLE=PATH` model overrides.
@@ -30,13 +29,10 @@ fn table(report: &BuildReport) {
 }
 
 /// `rpx-build build`.
-pub fn build(index: &Path, pipeline: &Path, dataset: &Path, models: &[String], jobs: usize, allow_unimplemented: bool, progress: bool) -> Result<i32, BuildError> {
+pub fn build(index: &Path, pipeline: &Path, dataset: &Path, models: &[String], jobs: usize, progress: bool) -> Result<i32, BuildError> {
     let (p, d) = load(pipeline, dataset, models)?;
     let report = build::build(index, &p, &d, &BuildOptions { jobs, progress, dry_run: false })?;
     table(&report);
-    for (s, note) in &report.unimplemented {
-        println!("not implemented: stage `{s}` is not implemented yet ({note}); its instances and everything downstream were not built");
-    }
     for f in &report.failures {
         let clip = f.clip.map(|c| format!(" clip #{c}")).unwrap_or_default();
         println!("failed: {} / {}{clip}: {}", f.recording, f.stage, f.message);
@@ -66,10 +62,6 @@ pub fn build(index: &Path, pipeline: &Path, dataset: &Path, models: &[String], j
     if !report.failures.is_empty() {
         return Ok(EXIT_FAILED);
     }
-    if !report.unimplemented.is_empty() && !allow_unimplemented {
-        println!("error: the pipeline uses stages that are not implemented yet (pass --allow-unimplemented to accept a partial index)");
-        return Ok(EXIT_UNIMPLEMENTED);
-    }
     Ok(0)
 }
 
@@ -87,13 +79,10 @@ pub fn status(index: &Path, pipeline: &Path, dataset: &Path, models: &[String]) 
             missing += 1;
         }
     }
-    for (s, note) in &report.unimplemented {
-        println!("not implemented: stage `{s}` ({note})");
-    }
     let waiting = (report.blocked() as usize).saturating_sub(report.pending.len());
     println!("status built={} stale={stale} missing={missing} waiting={waiting}", report.cached());
     if waiting > 0 {
-        println!("({waiting} instances wait for an upstream instance or an unimplemented stage; their addresses are known once it is built)");
+        println!("({waiting} instances wait for an upstream instance; their addresses are known once it is built)");
     }
     match rpx_core::index::read_ref(index, &d.name) {
         Ok(r) => println!("root {r} (refs/{})", d.name),

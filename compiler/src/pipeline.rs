@@ -248,20 +248,13 @@ impl Pipeline {
                     let file = pin.get("file").and_then(|f| f.as_str()).ok_or_else(|| err(mline, format!("stages.{sname}.models.{role}: needs `file = \"…\"`")))?;
                     let blake3 = pin.get("blake3").and_then(|f| f.as_str()).map(str::to_string);
                     let file = expand_env(file).map_err(|m| err(mline, format!("stages.{sname}.models.{role}: {m}")));
-                    // A pin that cannot be expanded only matters once the stage runs.
-                    let file = match file {
-                        Ok(f) => dir.join(f),
-                        Err(e) if stage.implemented().is_err() => PathBuf::from(format!("<{}>", e.msg)),
-                        Err(e) => return Err(e),
-                    };
+                    let file = dir.join(file?);
                     models.insert(role.clone(), ModelPin { file, blake3 });
                 }
             }
-            if stage.implemented().is_ok() {
-                for role in stage.models() {
-                    if !models.contains_key(*role) {
-                        return Err(err(at(None), format!("stages.{sname}: model role `{role}` of stage `{kind}` has no pin in [stages.{sname}.models]")));
-                    }
+            for role in stage.models() {
+                if !models.contains_key(*role) {
+                    return Err(err(at(None), format!("stages.{sname}: model role `{role}` of stage `{kind}` has no pin in [stages.{sname}.models]")));
                 }
             }
             parsed.insert(sname.clone(), PipelineStage { name: sname.clone(), stage, inputs, params, models });
@@ -347,11 +340,6 @@ impl Pipeline {
 
     pub fn stage(&self, name: &str) -> Option<&PipelineStage> {
         self.stages.iter().find(|s| s.name == name)
-    }
-
-    /// Stage instances whose stage is declared but not implemented, with the note.
-    pub fn unimplemented(&self) -> Vec<(&str, &'static str)> {
-        self.stages.iter().filter_map(|s| s.stage.implemented().err().map(|n| (s.name.as_str(), n))).collect()
     }
 }
 

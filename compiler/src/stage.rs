@@ -83,8 +83,6 @@ impl ParamSpec {
 /// A stage failure; the engine adds recording and stage to the message.
 #[derive(Debug, thiserror::Error)]
 pub enum StageError {
-    #[error("stage `{0}` is not implemented yet ({1})")]
-    NotImplemented(&'static str, &'static str),
     #[error(transparent)]
     Store(#[from] StoreError),
     #[error("{0}")]
@@ -125,11 +123,6 @@ pub trait Stage: Send + Sync {
     /// Model roles this stage needs files for.
     fn models(&self) -> &'static [&'static str] {
         &[]
-    }
-    /// `Err(note)` for a stage that is declared (schema, inputs, models) but whose run is not
-    /// written yet; the build reports it instead of skipping silently.
-    fn implemented(&self) -> Result<(), &'static str> {
-        Ok(())
     }
     /// Produce the primary output object (extra objects via [`StageContext::add_output`]).
     fn run(&self, ctx: &mut StageContext<'_>) -> Result<ObjectId, StageError>;

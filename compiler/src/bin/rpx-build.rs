@@ -38,9 +38,6 @@ enum Command {
         /// Parallel stage instances (default: number of CPUs).
         #[arg(short = 'j', long)]
         jobs: Option<usize>,
-        /// Exit 0 even when the pipeline names stages that are not implemented yet.
-        #[arg(long)]
-        allow_unimplemented: bool,
         /// Hide the progress bars.
         #[arg(long)]
         no_progress: bool,
@@ -103,11 +100,11 @@ fn main() -> anyhow::Result<()> {
     let index = cli.index.clone();
     use rpx_compiler::commands;
     let code = match cli.command {
-        Command::Build { target, jobs, allow_unimplemented, no_progress } => {
+        Command::Build { target, jobs, no_progress } => {
             // Ctrl-C: stop starting instances, keep what is built, exit 130.
             let _ = ctrlc::set_handler(|| rpx_compiler::build::INTERRUPTED.store(true, std::sync::atomic::Ordering::SeqCst));
             let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
-            commands::build(&index, &target.pipeline, &target.dataset, &target.models, jobs, allow_unimplemented, !no_progress)?
+            commands::build(&index, &target.pipeline, &target.dataset, &target.models, jobs, !no_progress)?
         }
         Command::Status { target } => commands::status(&index, &target.pipeline, &target.dataset, &target.models)?,
         Command::Explain { artifact } => commands::explain(&index, &artifact)?,

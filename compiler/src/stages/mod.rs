@@ -1,6 +1,5 @@
-//! The stages the engine knows, by name. Light stages run here today; the perception stages of
-//! R+X are declared (schema, inputs, model roles) so pipelines validate, and report "not
-//! implemented yet" at build time until issue 5 fills them in.
+//! The stages the engine knows, by name: ingest and frame statistics, then the perception
+//! stages of R+X (hands, clips, stabilise, hand3d, descriptors, captions, embeddings).
 pub mod captions;
 pub mod clip_summary;
 pub mod clips;
@@ -10,7 +9,6 @@ pub mod frame_stats;
 pub mod hand3d;
 pub mod hands;
 pub mod ingest;
-pub mod planned;
 pub mod stabilise;
 
 use crate::stage::Stage;
@@ -28,9 +26,7 @@ static HAND3D: hand3d::Hand3d = hand3d::Hand3d;
 
 /// Every known stage.
 pub fn all() -> Vec<&'static dyn Stage> {
-    let mut v: Vec<&'static dyn Stage> = vec![&INGEST, &FRAME_STATS, &HANDS, &CLIPS, &CLIP_SUMMARY, &STABILISE, &HAND3D, &DESCRIPTORS, &CAPTIONS, &EMBEDDINGS];
-    v.extend(planned::all());
-    v
+    vec![&INGEST, &FRAME_STATS, &HANDS, &CLIPS, &CLIP_SUMMARY, &STABILISE, &HAND3D, &DESCRIPTORS, &CAPTIONS, &EMBEDDINGS]
 }
 
 /// The stage called `name`.
