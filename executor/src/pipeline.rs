@@ -35,7 +35,7 @@ use serde::Serialize;
 
 use crate::backend::{GripperCommand, JointSample, MotionPlan};
 use crate::gripper::{densify_gripper_path, hands_to_gripper, GripperParams, GripperPose, Interaction};
-use crate::imitate::{geometric, kat, DemoFit, Demonstration, ImitateError, LivePoints, Method};
+use crate::imitate::{geometric, kat, replay, DemoFit, Demonstration, ImitateError, LivePoints, Method};
 use crate::keypoints::{common_keypoints_near, match_live, patch_points, KeypointParams, LiveKeypoint, PatchSet};
 use crate::observation::{Observation, TableParams};
 use crate::plan::{time_parameterise, IkParams, JointPath, Planner, TimingLimits};
@@ -283,6 +283,7 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
     let imitation = match cfg.method {
         Method::Geometric => geometric::imitate(&demos, &lp, &cfg.geometric)?,
         Method::Kat => kat::imitate(&demos, &lp)?,
+        Method::Replay => replay::imitate(&demos, &lp)?,
     };
     let used = imitation.fits.iter().filter(|f| f.rejected.is_none()).count();
     let rejected: Vec<String> = imitation.fits.iter().filter_map(|f| f.rejected.as_ref().map(|r| format!("{}: {r}", f.label))).collect();

@@ -31,6 +31,9 @@ enum ImitateKind {
     Geometric,
     /// Keypoint Action Tokens through an LLM (not implemented yet: exits with an error).
     Kat,
+    /// Baseline for the evaluation: the best-retrieved demo's hand trajectory replayed in the
+    /// live camera frame without keypoint alignment.
+    Replay,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -157,6 +160,7 @@ fn run(cli: Cli) -> Result<()> {
     cfg.method = match cli.imitate {
         ImitateKind::Geometric => Method::Geometric,
         ImitateKind::Kat => Method::Kat,
+        ImitateKind::Replay => Method::Replay,
     };
     cfg.interaction = cli.interaction.map(|i| match i {
         InteractionKind::Grasp => Interaction::Grasp,

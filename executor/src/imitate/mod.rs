@@ -5,6 +5,8 @@
 //! - [`geometric`] (the embedded default, no model): a robust rigid fit per demonstration,
 //!   carrying its hand trajectory into the live frame, combined over the demonstrations.
 //! - [`kat`]: Keypoint Action Tokens through an LLM — not implemented yet.
+//! - [`replay`]: the evaluation's non-conditioned baseline — the best-retrieved demonstration
+//!   replayed in the live camera frame without keypoint alignment.
 //!
 //! ```
 //! use rpx_executor::imitate::Method;
@@ -14,6 +16,7 @@
 
 pub mod geometric;
 pub mod kat;
+pub mod replay;
 
 use nalgebra::Point3;
 use rpx_core::geometry::Pose;
@@ -26,6 +29,8 @@ use serde::Serialize;
 pub enum Method {
     Geometric,
     Kat,
+    /// Baseline: the best demonstration as recorded, no alignment ([`replay`]).
+    Replay,
 }
 
 impl std::str::FromStr for Method {
@@ -34,6 +39,7 @@ impl std::str::FromStr for Method {
         match s.trim().to_ascii_lowercase().as_str() {
             "geometric" => Ok(Self::Geometric),
             "kat" => Ok(Self::Kat),
+            "replay" => Ok(Self::Replay),
             other => Err(ImitateError::UnknownMethod(other.to_string())),
         }
     }
@@ -97,7 +103,7 @@ pub struct Imitation {
 /// Why no trajectory could be imitated.
 #[derive(Debug, thiserror::Error)]
 pub enum ImitateError {
-    #[error("unknown imitation method {0:?} (expected geometric or kat)")]
+    #[error("unknown imitation method {0:?} (expected geometric, kat or replay)")]
     UnknownMethod(String),
     #[error("no demonstrations to imitate")]
     NoDemonstrations,
