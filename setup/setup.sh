@@ -28,6 +28,7 @@ APT_PACKAGES=(
     pkg-config
     python3-venv      # for Debian's python3; pyenv's has venv built in
     socat             # pty pairs for the Robotiq Modbus RTU tests (tests/robot_robotiq.rs)
+    ros-core          # rosmaster/roscore (ROS 1) for the Intera tests (robot/tests/intera_ros.rs, tests/executor_intera.rs)
 )
 
 STEP=init

@@ -87,6 +87,11 @@ impl Model {
         self.opening_mm
     }
 
+    /// The output registers as last written.
+    pub fn request(&self) -> Request {
+        self.request
+    }
+
     /// Integrate the fingers from the last update to `now`.
     pub fn advance(&mut self, now: Instant) {
         let dt = now.saturating_duration_since(self.last).as_secs_f64();
@@ -185,23 +190,62 @@ impl Model {
     }
 }
 
-/// The Modbus service: the register map over a shared [`Model`].
-#[derive(Clone)]
-pub struct GripperService {
-    slave: u8,
-    model: Arc<Mutex<Model>>,
+/// What sits behind the register map: the kinematic [`Model`] here, or a physics-backed gripper
+/// (rpx-sim's `intera-node` serves the MuJoCo 2F-85 through this trait).
+pub trait DeviceModel: Send + 'static {
+    /// The output registers were written at `now`.
+    fn write(&mut self, r: Request, now: Instant);
+    /// The input registers at `now`.
+    fn status(&mut self, now: Instant) -> Status;
+    /// The output registers as last written.
+    fn request(&self) -> Request;
 }
 
-impl GripperService {
+impl DeviceModel for Model {
+    fn write(&mut self, r: Request, now: Instant) {
+        Model::write(self, r, now)
+    }
+    fn status(&mut self, now: Instant) -> Status {
+        Model::status(self, now)
+    }
+    fn request(&self) -> Request {
+        self.request
+    }
+}
+
+/// The Modbus service: the register map over a shared [`DeviceModel`].
+pub struct GripperService<M = Model> {
+    slave: u8,
+    model: Arc<Mutex<M>>,
+}
+
+// Not derived: a derive would require `M: Clone`, but only the Arc is cloned.
+impl<M> Clone for GripperService<M> {
+    fn clone(&self) -> Self {
+        Self {
+            slave: self.slave,
+            model: self.model.clone(),
+        }
+    }
+}
+
+impl GripperService<Model> {
     pub fn new(config: DeviceConfig) -> Self {
         Self {
             slave: config.slave,
             model: Arc::new(Mutex::new(Model::new(config, Instant::now()))),
         }
     }
+}
+
+impl<M: DeviceModel> GripperService<M> {
+    /// Serve `model` as Modbus slave `slave`.
+    pub fn with_model(slave: u8, model: Arc<Mutex<M>>) -> Self {
+        Self { slave, model }
+    }
 
     /// The shared model (to inspect the fingers from outside the server).
-    pub fn model(&self) -> Arc<Mutex<Model>> {
+    pub fn model(&self) -> Arc<Mutex<M>> {
         self.model.clone()
     }
 
@@ -231,7 +275,7 @@ impl GripperService {
                 if !in_block(OUTPUT_REGISTER, addr, n) {
                     return Err(ExceptionCode::IllegalDataAddress);
                 }
-                let regs = m.request.to_registers();
+                let regs = m.request().to_registers();
                 let i = usize::from(addr - OUTPUT_REGISTER);
                 Ok(MbResponse::ReadHoldingRegisters(
                     regs[i..i + usize::from(n)].to_vec(),
@@ -242,7 +286,7 @@ impl GripperService {
                 if !in_block(OUTPUT_REGISTER, addr, n) {
                     return Err(ExceptionCode::IllegalDataAddress);
                 }
-                let mut regs = m.request.to_registers();
+                let mut regs = m.request().to_registers();
                 let i = usize::from(addr - OUTPUT_REGISTER);
                 regs[i..i + data.len()].copy_from_slice(data);
                 m.write(Request::from_registers(regs), now);
@@ -252,7 +296,7 @@ impl GripperService {
                 if !in_block(OUTPUT_REGISTER, addr, 1) {
                     return Err(ExceptionCode::IllegalDataAddress);
                 }
-                let mut regs = m.request.to_registers();
+                let mut regs = m.request().to_registers();
                 regs[usize::from(addr - OUTPUT_REGISTER)] = value;
                 m.write(Request::from_registers(regs), now);
                 Ok(MbResponse::WriteSingleRegister(addr, value))
@@ -262,7 +306,7 @@ impl GripperService {
     }
 }
 
-impl Service for GripperService {
+impl<M: DeviceModel> Service for GripperService<M> {
     type Request = SlaveRequest<'static>;
     type Response = Option<MbResponse>;
     type Exception = ExceptionCode;
@@ -280,11 +324,19 @@ impl Service for GripperService {
 /// Serve the simulated gripper on `port` until the port fails. A request that does not decode
 /// (noise on the line) restarts the frame reader instead of ending the server.
 pub fn serve(port: &str, config: DeviceConfig) -> io::Result<()> {
+    let baud = config.baud;
+    serve_service(port, baud, GripperService::new(config))
+}
+
+/// Serve `service` (any [`DeviceModel`]) on `port` at `baud` until the port fails.
+pub fn serve_service<M: DeviceModel>(
+    port: &str,
+    baud: u32,
+    service: GripperService<M>,
+) -> io::Result<()> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
-    let baud = config.baud;
-    let service = GripperService::new(config);
     rt.block_on(async move {
         loop {
             let serial =

@@ -1,0 +1,3 @@
+# geometry_msgs/Pose (ROS 1).
+Point position
+Quaternion orientation

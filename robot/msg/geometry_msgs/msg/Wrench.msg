@@ -1,0 +1,3 @@
+# geometry_msgs/Wrench (ROS 1).
+Vector3 force
+Vector3 torque
