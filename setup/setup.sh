@@ -9,6 +9,8 @@
 #   3. models    Models extracted/converted by setup/convert_models.py into .rpx/models/ with
 #                manifest.toml, cached by the hash of the locks + the script.
 #   4. sim       setup/sim.sh, if present (owned by the simulator work).
+#   5. llm       setup/llm.sh: llama-cpp-python[server] (wheel compiled once, cached) + the
+#                SmolLM2-135M GGUF for the KAT imitator's tests; writes .rpx/llm.env.
 #
 # Cache: ${RPX_CACHE:-$HOME/.cache/rpx}. A venv is not relocatable, so it is built at its final
 # cache path and only counts as built once its `.complete` marker exists (an interrupted build is
@@ -126,6 +128,12 @@ echo "setup[models]: $RPX_DIR/models/manifest.toml"
 if [[ -f "$SETUP/sim.sh" ]]; then
     step sim "running setup/sim.sh"
     bash "$SETUP/sim.sh"
+fi
+
+# ---------------------------------------------------------------------------------------------
+if [[ -f "$SETUP/llm.sh" ]]; then
+    step llm "running setup/llm.sh (the KAT imitator's local LLM server; first time: compiles llama.cpp, ~15 min)"
+    bash "$SETUP/llm.sh"
 fi
 
 STEP=done
