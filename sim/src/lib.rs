@@ -9,6 +9,8 @@
 //! - [`episode`]: the episode runner (joint trajectory + gripper commands → report).
 //! - [`observe`]: the head camera's live observation written as a recording.
 //! - [`human`]: synthetic first-person human RGB-D recordings of the tasks, with ground truth.
+//! - `intera_node` (feature `intera`): the simulated Sawyer behind the Intera ROS 1 topics, with
+//!   the Robotiq 2F-85's Modbus register map on a pty (`rpx-sim intera-node`).
 //!
 //! ```no_run
 //! use rpx_sim::{scene::SceneXml, world::World};
@@ -24,6 +26,9 @@ pub mod episode;
 pub mod human;
 pub mod observe;
 pub mod world;
+/// `rpx-sim intera-node`: the simulated Sawyer over ROS 1 (feature `intera`).
+#[cfg(feature = "intera")]
+pub mod intera_node;
 
 /// Errors of the simulated world.
 #[derive(Debug, thiserror::Error)]

@@ -6,6 +6,7 @@
 //! rpx-sim run --task grasp_can --seed 3 --plan plan.json  # run a joint plan (rpx_sim::episode::Plan JSON)
 //! rpx-sim tasks                                           # list the tasks
 //! rpx-sim record-human --tasks grasp_can,wipe_marker --demos-per-task 3 --seed 1 -o long.mcap
+//! rpx-sim intera-node --task grasp_can --seed 3 --gripper-link /tmp/gripper --report out.json
 //! ```
 use std::path::PathBuf;
 
@@ -56,6 +57,40 @@ enum Cmd {
     },
     /// List the tasks and their commands.
     Tasks,
+    /// Serve the task scene's Sawyer over ROS 1 as the real robot does (Intera topics:
+    /// joint commands in, joint and endpoint states out, /robot/set_super_enable) and its Robotiq
+    /// 2F-85 over Modbus RTU on a pty; steps MuJoCo in real time. On SIGINT/SIGTERM (or
+    /// --duration / --exit-after-idle) it settles, evaluates the task's success check and writes
+    /// the report (with every JointCommand's arrival time) to --report and stdout.
+    #[cfg(feature = "intera")]
+    InteraNode {
+        #[arg(long)]
+        task: String,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// The ROS master.
+        #[arg(long, env = "ROS_MASTER_URI", default_value = "http://localhost:11311")]
+        master: String,
+        /// Start a socat pty pair and make the gripper's client end this symlink (give it to
+        /// rpx-exec --gripper-port).
+        #[arg(long, conflicts_with = "gripper_device")]
+        gripper_link: Option<PathBuf>,
+        /// Serve the gripper on this existing serial device instead (one end of your pty pair).
+        #[arg(long)]
+        gripper_device: Option<String>,
+        /// Write the report (JSON) here too.
+        #[arg(long)]
+        report: Option<PathBuf>,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Stop when no joint command arrived for this many seconds (after the first one).
+        #[arg(long)]
+        exit_after_idle: Option<f64>,
+        /// Simulated seconds to run after the stop before the success check.
+        #[arg(long, default_value_t = 0.5)]
+        settle: f64,
+    },
     /// Generate one long first-person RGB-D recording (MCAP) of a person doing the tasks, with
     /// device hand tracking and ground truth (camera poses, hand joints, task segments, objects).
     RecordHuman {
@@ -102,6 +137,10 @@ fn main() -> Result<()> {
             let r = run_episode(&t, &p, &EpisodeOptions::default())?;
             println!("{}", serde_json::to_string_pretty(&r)?);
         }
+        #[cfg(feature = "intera")]
+        Cmd::InteraNode { task, seed, master, gripper_link, gripper_device, report, duration, exit_after_idle, settle } => {
+            intera_node(task, seed, master, gripper_link, gripper_device, report, duration, exit_after_idle, settle)?;
+        }
         Cmd::Tasks => {
             for k in TaskKind::ALL {
                 println!("{:<16} {}", k.name(), k.command());
@@ -130,5 +169,62 @@ fn main() -> Result<()> {
             );
         }
     }
+    Ok(())
+}
+
+#[cfg(feature = "intera")]
+#[allow(clippy::too_many_arguments)]
+fn intera_node(
+    task: String,
+    seed: u64,
+    master: String,
+    gripper_link: Option<PathBuf>,
+    gripper_device: Option<String>,
+    report: Option<PathBuf>,
+    duration: Option<f64>,
+    exit_after_idle: Option<f64>,
+    settle: f64,
+) -> Result<()> {
+    use rpx_sim::intera_node::{run, GripperPort, NodeOptions};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    for (name, v) in [("--duration", duration), ("--exit-after-idle", exit_after_idle), ("--settle", Some(settle))] {
+        if let Some(v) = v {
+            if !(v.is_finite() && v >= 0.0) {
+                bail!("{name} must be a non-negative number of seconds, got {v}");
+            }
+        }
+    }
+    let t = TaskInstance::new(TaskKind::parse(&task)?, seed);
+    let mut opts = NodeOptions::new(t, &master);
+    opts.gripper = gripper_link.map(GripperPort::Link).or(gripper_device.map(GripperPort::Device));
+    opts.duration_s = duration;
+    opts.exit_after_idle_s = exit_after_idle;
+    opts.settle_s = settle;
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    ctrlc::set_handler(move || s.store(true, Ordering::SeqCst)).context("installing the SIGINT/SIGTERM handler")?;
+    let r = run(&opts, stop, |ready| {
+        eprintln!(
+            "rpx-sim intera-node: ready: task {task} seed {seed} on {}; gripper {}",
+            ready.master_uri,
+            ready.gripper_port.as_deref().map(|p| format!("on {p}")).unwrap_or_else(|| "not served".into())
+        );
+    })
+    .with_context(|| format!("intera-node for task {task} seed {seed}"))?;
+    let json = serde_json::to_string_pretty(&r)?;
+    if let Some(p) = &report {
+        std::fs::write(p, &json).with_context(|| format!("writing the report {}", p.display()))?;
+    }
+    eprintln!(
+        "rpx-sim intera-node: {} ({}); {} joint commands at {:.1} Hz (max gap {:.1} ms), {} rejected",
+        if r.check.success { "success" } else { "failure" },
+        r.check.detail,
+        r.commands.count,
+        r.commands.rate_hz,
+        r.commands.max_gap_s * 1e3,
+        r.commands.rejected
+    );
+    println!("{json}");
     Ok(())
 }
