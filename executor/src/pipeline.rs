@@ -54,6 +54,11 @@ pub struct Config {
     pub keypoints: KeypointParams,
     pub method: Method,
     pub geometric: geometric::GeometricParams,
+    /// KAT's prompt and retries; its workspace box is set from the safety box and the
+    /// observation's camera-to-base calibration.
+    pub kat: kat::KatParams,
+    /// The LLM server KAT talks to (`--llm-url`); `None` makes `--imitate kat` an error.
+    pub llm: Option<rpx_models::openai::ChatConfig>,
     pub gripper: GripperParams,
     /// Overrides the retrieved clips' primitive.
     pub interaction: Option<Interaction>,
@@ -86,6 +91,8 @@ impl Default for Config {
             keypoints: KeypointParams::default(),
             method: Method::Geometric,
             geometric: geometric::GeometricParams::default(),
+            kat: kat::KatParams::default(),
+            llm: None,
             gripper: GripperParams::default(),
             interaction: None,
             ik: IkParams::default(),
@@ -280,15 +287,27 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
 
     // 3. Imitate.
     let lp = LivePoints { points: live.iter().map(|l| l.point).collect(), weights: live.iter().map(|l| l.weight).collect() };
+    let mut llm_note = String::new();
     let imitation = match cfg.method {
         Method::Geometric => geometric::imitate(&demos, &lp, &cfg.geometric)?,
-        Method::Kat => kat::imitate(&demos, &lp)?,
+        Method::Kat => {
+            let llm = cfg.llm.as_ref().ok_or(ImitateError::Kat(kat::KatError::NoServer))?;
+            // Predicted points are checked against the same box safety checks the grip site in.
+            let box_ = SafetyLimits::sawyer(Plane::horizontal(0.0));
+            let params = kat::KatParams { workspace: Some(kat::Workspace { camera_to_base: obs.camera_to_base, min: box_.workspace_min, max: box_.workspace_max }), ..cfg.kat.clone() };
+            let (imitation, report) = kat::imitate(&demos, &lp, &params, llm).map_err(ImitateError::from)?;
+            llm_note = format!(
+                "; LLM {} gave a valid trajectory at try {} of {} ({} examples × {} keypoints, {} prompt chars)",
+                report.model, report.tries, params.max_tries, report.examples, report.keypoints, report.prompt_chars
+            );
+            imitation
+        }
         Method::Replay => replay::imitate(&demos, &lp)?,
     };
     let used = imitation.fits.iter().filter(|f| f.rejected.is_none()).count();
     let rejected: Vec<String> = imitation.fits.iter().filter_map(|f| f.rejected.as_ref().map(|r| format!("{}: {r}", f.label))).collect();
     let rejected = if rejected.is_empty() { String::new() } else { format!("; rejected {}", rejected.join("; ")) };
-    timer.done("imitate", format!("{used} of {} demonstrations combined, {} hand poses{rejected}", imitation.fits.len(), imitation.hands.len()));
+    timer.done("imitate", format!("{used} of {} demonstrations combined, {} hand poses{rejected}{llm_note}", imitation.fits.len(), imitation.hands.len()));
 
     // 4. Gripper poses in the base frame.
     let interaction = match (cfg.interaction, &retrieval.primitive) {

@@ -65,6 +65,9 @@ pub struct ChatConfig {
     pub max_backoff: Duration,
     pub max_tokens: Option<u32>,
     pub temperature: Option<f32>,
+    /// Sampling seed, sent as `seed` (OpenAI, llama.cpp and vLLM honour it); KAT changes it
+    /// between its retries so a resent prompt is sampled differently.
+    pub seed: Option<u64>,
 }
 
 impl ChatConfig {
@@ -80,6 +83,7 @@ impl ChatConfig {
             max_backoff: Duration::from_secs(30),
             max_tokens: Some(300),
             temperature: Some(0.0),
+            seed: None,
         }
     }
 
@@ -241,6 +245,9 @@ impl ChatClient {
         }
         if let Some(t) = self.config.temperature {
             body["temperature"] = json!(t);
+        }
+        if let Some(s) = self.config.seed {
+            body["seed"] = json!(s);
         }
         body
     }

@@ -29,7 +29,8 @@ enum BackendKind {
 enum ImitateKind {
     /// Robust rigid fit of each demo's keypoints to the live ones; demos combined (default).
     Geometric,
-    /// Keypoint Action Tokens through an LLM (not implemented yet: exits with an error).
+    /// Keypoint Action Tokens: the demos as text for an LLM at --llm-url, which continues the
+    /// live trajectory; its answer is parsed and validated, retried on garbage (README: KAT).
     Kat,
     /// Baseline for the evaluation: the best-retrieved demo's hand trajectory replayed in the
     /// live camera frame without keypoint alignment.
@@ -81,6 +82,25 @@ struct Cli {
     /// In-context imitation method.
     #[arg(long = "imitate", value_enum, default_value_t = ImitateKind::Geometric)]
     imitate: ImitateKind,
+    /// Base URL of the OpenAI-compatible chat-completions server for --imitate kat, e.g.
+    /// http://127.0.0.1:8000 (`python -m llama_cpp.server --model M.gguf`). An API key, if it
+    /// needs one, comes from RPX_LLM_API_KEY; the time one request may take from
+    /// RPX_LLM_TIMEOUT_S (default 60).
+    #[arg(long, env = "RPX_LLM_URL")]
+    llm_url: Option<String>,
+    /// Model name sent to the LLM server (llama.cpp's server answers with its loaded model
+    /// whatever the name; others want a name their /v1/models lists).
+    #[arg(long, env = "RPX_LLM_MODEL", default_value = "default")]
+    llm_model: String,
+    /// KAT: trajectory steps the LLM writes.
+    #[arg(long, default_value_t = 10)]
+    kat_steps: usize,
+    /// KAT: attempts at a valid answer (temperature raised, seed changed each retry).
+    #[arg(long, default_value_t = 3)]
+    kat_tries: u32,
+    /// KAT: extra randomly rotated copies of each demo in the prompt.
+    #[arg(long, default_value_t = 0)]
+    kat_augment: usize,
     /// Number of clips to retrieve (the paper's Z).
     #[arg(short = 'z', default_value_t = 10)]
     z: usize,
@@ -121,6 +141,9 @@ fn run(cli: Cli) -> Result<()> {
     }
     if cli.scene.is_none() && cli.observation.is_none() {
         bail!("no live observation: give --observation obs.mcap or --scene TASK --seed S");
+    }
+    if cli.imitate == ImitateKind::Kat && cli.llm_url.as_deref().is_none_or(|u| u.trim().is_empty()) {
+        bail!("--imitate kat needs --llm-url URL (or RPX_LLM_URL): an OpenAI-compatible chat-completions server, e.g. `python -m llama_cpp.server --model M.gguf --port 8000` and --llm-url http://127.0.0.1:8000");
     }
     let index = Index::open(&cli.index, cli.dataset.as_deref()).with_context(|| format!("opening the skill index {}", cli.index.display()))?;
     let t_models = std::time::Instant::now();
@@ -168,6 +191,18 @@ fn run(cli: Cli) -> Result<()> {
         InteractionKind::Push => Interaction::Push,
     });
     cfg.table_height = cli.table_height;
+    cfg.kat.steps = cli.kat_steps;
+    cfg.kat.max_tries = cli.kat_tries;
+    cfg.kat.augment = cli.kat_augment;
+    if let (ImitateKind::Kat, Some(url)) = (cli.imitate, cli.llm_url.as_deref()) {
+        let mut llm = rpx_models::openai::ChatConfig::new(url, &cli.llm_model);
+        llm.api_key = std::env::var("RPX_LLM_API_KEY").ok().filter(|k| !k.is_empty());
+        if let Ok(t) = std::env::var("RPX_LLM_TIMEOUT_S") {
+            let secs: f64 = t.trim().parse().ok().filter(|s: &f64| s.is_finite() && *s > 0.0).with_context(|| format!("RPX_LLM_TIMEOUT_S={t:?} is not a positive number of seconds"))?;
+            llm.timeout = std::time::Duration::from_secs_f64(secs);
+        }
+        cfg.llm = Some(llm);
+    }
 
     let planned = match plan_command(&index, &models, &obs, &cli.command, &cfg, &mut print_step) {
         Ok(p) => p,

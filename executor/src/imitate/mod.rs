@@ -4,7 +4,8 @@
 //!
 //! - [`geometric`] (the embedded default, no model): a robust rigid fit per demonstration,
 //!   carrying its hand trajectory into the live frame, combined over the demonstrations.
-//! - [`kat`]: Keypoint Action Tokens through an LLM — not implemented yet.
+//! - [`kat`]: Keypoint Action Tokens — the demonstrations written as text for an LLM behind an
+//!   OpenAI-compatible server, which continues the live trajectory; parsed and validated.
 //! - [`replay`]: the evaluation's non-conditioned baseline — the best-retrieved demonstration
 //!   replayed in the live camera frame without keypoint alignment.
 //!
@@ -113,6 +114,6 @@ pub enum ImitateError {
     TooFewLive { valid: usize, total: usize },
     #[error("every demonstration was rejected: {}", .0.join("; "))]
     AllRejected(Vec<String>),
-    #[error("kat: not implemented yet (in-context imitation through an LLM is a later task); use --imitate geometric")]
-    KatNotImplemented,
+    #[error("kat: {0}")]
+    Kat(#[from] kat::KatError),
 }
