@@ -58,6 +58,13 @@ impl Drop for Master {
 
 type CommandLog = Arc<Mutex<Vec<(Instant, JointCommand)>>>;
 
+/// One test at a time: each runs a master and nodes, and the rate checks need the cores.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// The stand-in robot: joint states at 200 Hz while `publishing` is set; records commands.
 fn fake_robot(
     rt: &tokio::runtime::Runtime,
@@ -118,6 +125,7 @@ fn runtime() -> tokio::runtime::Runtime {
 
 #[test]
 fn streams_position_commands_at_100_hz_along_the_trajectory() {
+    let _one = serial();
     let master = Master::start();
     let rt = runtime();
     let (_robot, log) = fake_robot(&rt, &master.uri, Arc::new(AtomicBool::new(true)));
@@ -172,6 +180,7 @@ fn streams_position_commands_at_100_hz_along_the_trajectory() {
 
 #[test]
 fn stops_streaming_when_joint_states_stop() {
+    let _one = serial();
     let master = Master::start();
     let rt = runtime();
     let publishing = Arc::new(AtomicBool::new(true));
@@ -223,6 +232,7 @@ fn stops_streaming_when_joint_states_stop() {
 
 #[test]
 fn no_joint_states_at_all_is_a_clear_error() {
+    let _one = serial();
     let master = Master::start();
     let cfg = InteraConfig {
         master_uri: master.uri.clone(),
@@ -237,4 +247,171 @@ fn no_joint_states_at_all_is_a_clear_error() {
     assert!(matches!(err, InteraError::NoJointStates { .. }), "{err}");
     assert!(t0.elapsed() < Duration::from_millis(600));
     assert!(err.to_string().contains("is the robot enabled"), "{err}");
+}
+
+#[test]
+fn tracking_error_and_stop_requests_hold_the_measured_position() {
+    let _one = serial();
+    let master = Master::start();
+    let rt = runtime();
+    // The stand-in robot never moves: its joint states stay at 0 while the ramp goes to 0.5.
+    let (_robot, log) = fake_robot(&rt, &master.uri, Arc::new(AtomicBool::new(true)));
+    let cfg = InteraConfig {
+        master_uri: master.uri.clone(),
+        state_timeout: Duration::from_millis(300),
+        max_tracking_error: Some(0.1),
+        ..Default::default()
+    };
+    let mut arm = InteraArm::connect(cfg).expect("arm node registers");
+    let err = arm.stream(&ramp(1.0)).expect_err("the arm does not follow");
+    match &err {
+        // 0.1 rad of a 0.5 rad/s ramp: 0.2 s in, plus a state period or two.
+        InteraError::Tracking {
+            error, bound, at, ..
+        } => {
+            assert!(*error > *bound && *at > 0.18 && *at < 0.4, "{err}");
+        }
+        other => panic!("expected a tracking error, got {other}"),
+    }
+    assert!(
+        err.to_string().contains("right_j0") && err.to_string().contains("held"),
+        "{err}"
+    );
+    std::thread::sleep(Duration::from_millis(100));
+    let holds: Vec<f64> = log
+        .lock()
+        .expect("log")
+        .iter()
+        .rev()
+        .take(5)
+        .map(|(_, c)| c.position[3])
+        .collect();
+    assert_eq!(
+        holds,
+        vec![0.0; 5],
+        "the last commands hold the measured position"
+    );
+
+    // A stop request: the same hold, then Cancelled.
+    let mut arm = InteraArm::connect(InteraConfig {
+        node_name: "rpx_intera_2".into(),
+        max_tracking_error: None,
+        ..arm.config().clone()
+    })
+    .expect("second arm node registers");
+    let cancel = Arc::new(AtomicBool::new(false));
+    let cut = Arc::new(Mutex::new(None));
+    let (c, k) = (cancel.clone(), cut.clone());
+    std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(1200));
+        c.store(true, Ordering::SeqCst);
+        *k.lock().expect("cut lock") = Some(Instant::now());
+    });
+    let (tx, rx) = std::sync::mpsc::channel();
+    let opts = rpx_robot::intera::ros::StreamOptions {
+        cancel: Some(cancel),
+        started: Some(tx),
+    };
+    let err = arm
+        .stream_with(&ramp(5.0), &opts)
+        .expect_err("stopped on request");
+    let stopped = Instant::now();
+    let started = rx.try_recv().expect("the start instant was sent");
+    assert!(matches!(err, InteraError::Cancelled { .. }), "{err}");
+    let asked = cut
+        .lock()
+        .expect("cut lock")
+        .expect("the stop was requested");
+    // Five hold commands at 100 Hz after the request, then the error; long before the ramp's end.
+    assert!(
+        stopped.duration_since(asked) < Duration::from_millis(120),
+        "stopped {:?} after the request",
+        stopped.duration_since(asked)
+    );
+    assert!(stopped.duration_since(started) < Duration::from_secs(3));
+    std::thread::sleep(Duration::from_millis(100));
+    let log = log.lock().expect("log");
+    let last = &log[log.len() - 1].1;
+    assert_eq!(
+        last.position[3], 0.0,
+        "held at the measured position, not the ramp's"
+    );
+}
+
+#[test]
+fn enable_publishes_until_the_robot_state_says_enabled() {
+    use rpx_robot::intera::ros::{AssemblyState, Bool};
+    let _one = serial();
+    let master = Master::start();
+    let rt = runtime();
+    let estop = Arc::new(AtomicBool::new(false));
+    let e2 = estop.clone();
+    let uri = master.uri.clone();
+    let _robot = rt.block_on(async move {
+        let nh = NodeHandle::new(&uri, "/fake_sawyer_state")
+            .await
+            .expect("registers");
+        let state = nh
+            .advertise::<AssemblyState>("/robot/state", 10, false)
+            .await
+            .expect("advertise");
+        let mut enable = nh
+            .subscribe::<Bool>("/robot/set_super_enable", 10)
+            .await
+            .expect("subscribe");
+        let enabled = Arc::new(AtomicBool::new(false));
+        let en = enabled.clone();
+        tokio::spawn(async move {
+            while let Some(Ok(b)) = enable.next().await {
+                en.store(b.data, Ordering::SeqCst);
+            }
+        });
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(Duration::from_millis(20));
+            loop {
+                tick.tick().await;
+                let stopped = e2.load(Ordering::SeqCst);
+                let s = AssemblyState {
+                    enabled: enabled.load(Ordering::SeqCst) && !stopped,
+                    stopped,
+                    estop_button: if stopped {
+                        AssemblyState::ESTOP_BUTTON_PRESSED
+                    } else {
+                        0
+                    },
+                    estop_source: if stopped {
+                        AssemblyState::ESTOP_SOURCE_USER
+                    } else {
+                        0
+                    },
+                    ..Default::default()
+                };
+                let _ = state.publish(&s).await;
+            }
+        });
+        nh
+    });
+    let mut arm = InteraArm::connect(InteraConfig {
+        master_uri: master.uri.clone(),
+        ..Default::default()
+    })
+    .expect("arm node registers");
+    let s = arm
+        .enable(Duration::from_secs(3))
+        .expect("the robot enables");
+    assert!(s.enabled && !s.stopped);
+    estop.store(true, Ordering::SeqCst);
+    std::thread::sleep(Duration::from_millis(100));
+    let err = arm.enable(Duration::from_secs(3)).expect_err("e-stopped");
+    assert!(
+        matches!(
+            err,
+            InteraError::EStopped {
+                button: 1,
+                source_code: 1
+            }
+        ),
+        "{err}"
+    );
+    assert!(err.to_string().contains("release the e-stop"), "{err}");
 }

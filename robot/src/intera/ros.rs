@@ -4,10 +4,16 @@
 //! (written from the public Intera and ROS 1 docs); their MD5 sums must match the robot's for
 //! TCPROS to connect, which the tests check against the published sums.
 //!
-//! [`InteraArm::stream`] publishes `intera_core_msgs/JointCommand` (POSITION_MODE) on
-//! `/robot/limb/right/joint_command` at `rate_hz` (Intera drops out of command mode below
-//! 100 Hz) along a [`JointTrajectory`], and stops with an error when `/robot/joint_states` falls
-//! silent for longer than `state_timeout`.
+//! - [`InteraArm::enable`]: as the Intera SDK's `RobotEnable.enable()`: `std_msgs/Bool(true)` on
+//!   `/robot/set_super_enable` until `/robot/state` (`intera_core_msgs/AssemblyState`) says
+//!   enabled; an e-stopped robot is an error (resetting it is the operator's call).
+//! - [`InteraArm::stream`] / [`InteraArm::stream_with`] publish `intera_core_msgs/JointCommand`
+//!   (POSITION_MODE) on `/robot/limb/right/joint_command` at `rate_hz` (Intera drops out of
+//!   command mode below 100 Hz) along a [`JointTrajectory`], once the robot has connected to the
+//!   topic. They stop with an error when `/robot/joint_states` falls silent for longer than
+//!   `state_timeout` (nothing more is sent), and — after sending `hold_commands` commands at the
+//!   measured position, so the arm holds where it is — when a joint is further than
+//!   `max_tracking_error` from its command or when the stop flag of [`StreamOptions`] is set.
 //!
 //! ```no_run
 //! use rpx_robot::intera::{ros::{InteraArm, InteraConfig}, trajectory::JointTrajectory};
