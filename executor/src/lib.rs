@@ -11,9 +11,11 @@
 //! - [`sawyer`], [`plan`]: the arm's kinematics, IK along the path, time parameterisation.
 //! - [`safety`]: joint limits, workspace, table plane, joint jumps, speed and acceleration —
 //!   any violation stops the plan before anything moves.
-//! - [`backend`]: what executes a checked plan (`dry-run`, `sim`; the real Sawyer is a later task).
+//! - [`backend`]: what executes a checked plan (`dry-run`, `sim`, and `intera`: the real Sawyer
+//!   over ROS 1 with the Robotiq 2F-85 over Modbus RTU).
 //!
-//! Also: [`observation`] (the live RGB-D frame and its calibration) and, with the `sim` feature,
+//! Also: [`observation`] (the live RGB-D frame and its calibration), [`calibration`] (the
+//! camera-to-base transform from a TOML file) and, with the `sim` feature,
 //! [`sim_demos`] (skill indexes synthesised from the simulated world for tests and benchmarks).
 //!
 //! ```no_run
@@ -27,6 +29,7 @@
 //! ```
 
 pub mod backend;
+pub mod calibration;
 pub mod gripper;
 pub mod imitate;
 pub mod keypoints;

@@ -84,6 +84,12 @@ impl Observation {
 
     /// The first synchronised RGB-D frame of `path` and its camera-to-base device pose.
     pub fn from_recording(path: &Path) -> Result<Self, ObservationError> {
+        Self::from_recording_with(path, None)
+    }
+
+    /// As [`Observation::from_recording`], with the camera-to-base transform from a calibration
+    /// (`crate::calibration`) when given: then the recording need not carry one.
+    pub fn from_recording_with(path: &Path, calibration: Option<Pose>) -> Result<Self, ObservationError> {
         let err = |msg: String| ObservationError::Recording { path: path.to_path_buf(), msg };
         let rec = Recording::open(path).map_err(|e| err(e.to_string()))?;
         let frame = rec
@@ -92,8 +98,8 @@ impl Observation {
             .next()
             .ok_or_else(|| err("no synchronised RGB-D frame (needs colour, depth and calibration topics)".into()))?
             .map_err(|e| err(e.to_string()))?;
-        let mut camera_to_base = None;
-        for s in rec.device_streams().map_err(|e| err(e.to_string()))? {
+        let mut camera_to_base = calibration;
+        for s in rec.device_streams().map_err(|e| err(e.to_string()))?.take_while(|_| camera_to_base.is_none()) {
             if let DeviceSample::Pose(p) = s.map_err(|e| err(e.to_string()))? {
                 if p.frame_id == ROBOT_BASE_FRAME {
                     let [x, y, z, w] = p.pose.orientation;
@@ -103,7 +109,7 @@ impl Observation {
                 }
             }
         }
-        let camera_to_base = camera_to_base.ok_or_else(|| err(format!("no /device/pose with frame_id {ROBOT_BASE_FRAME:?}: the camera-to-base calibration is missing")))?;
+        let camera_to_base = camera_to_base.ok_or_else(|| err(format!("no /device/pose with frame_id {ROBOT_BASE_FRAME:?}: the camera-to-base calibration is missing (give it with --calibration FILE.toml)")))?;
         let (w, h) = (frame.color.width, frame.color.height);
         let rgb = RgbImage::from_raw(w, h, frame.color.data.clone()).ok_or_else(|| err(format!("colour buffer does not hold {w}×{h} RGB8")))?;
         let depth_m = frame.depth.to_metres();
@@ -144,6 +150,34 @@ impl Observation {
         }
         Err(no(format!("the dominant planes are tilted more than {:.0}° from horizontal", params.max_tilt.to_degrees())))
     }
+}
+
+/// The table in a camera frame from 3D points of that camera's image (e.g. a clip's first-frame
+/// patch points): the largest RANSAC plane (inlier distance `threshold`) whose normal is within
+/// `max_tilt` of the camera's up (−y, image rows grow downwards), oriented towards the camera
+/// (the camera is above the table). Tries the three largest planes; `None` when none qualifies.
+///
+/// ```
+/// use nalgebra::Point3;
+/// use rpx_executor::observation::table_in_camera;
+/// // A floor 1 m below a level camera: normal (0, −1, 0), the camera 1 m above it.
+/// let pts: Vec<Point3<f64>> = (0..400).map(|i| Point3::new((i % 20) as f64 * 0.05 - 0.5, 1.0, 1.0 + (i / 20) as f64 * 0.05)).collect();
+/// let p = table_in_camera(&pts, 0.01, 1.0).unwrap();
+/// assert!((p.normal.y + 1.0).abs() < 1e-6 && (p.signed_distance(&Point3::origin()) - 1.0).abs() < 1e-6);
+/// ```
+pub fn table_in_camera(points: &[Point3<f64>], threshold: f64, max_tilt: f64) -> Option<Plane> {
+    let mut remaining = points.to_vec();
+    for _ in 0..3 {
+        let rp = RansacParams { threshold, max_iterations: 400, confidence: 0.999, min_inliers: 12, seed: 0 };
+        let c = ransac(&PlaneEstimator, &remaining, &rp).ok()?;
+        let towards = if c.model.signed_distance(&Point3::origin()) < 0.0 { Plane { normal: -c.model.normal, offset: -c.model.offset } } else { c.model };
+        if -towards.normal.y >= max_tilt.cos() {
+            return Some(towards);
+        }
+        let inl: std::collections::HashSet<usize> = c.inliers.into_iter().collect();
+        remaining = remaining.into_iter().enumerate().filter(|(i, _)| !inl.contains(i)).map(|(_, p)| p).collect();
+    }
+    None
 }
 
 #[cfg(test)]

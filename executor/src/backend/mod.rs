@@ -4,15 +4,18 @@
 //! - [`dry_run`]: validates the plan and writes it as JSON; moves nothing.
 //! - [`sim`] (feature `sim`): runs the plan in an rpx-sim task scene and reports the task's
 //!   success check.
+//! - [`intera`] (feature `intera`): the real Sawyer over ROS 1 and the Robotiq 2F-85 over Modbus
+//!   RTU; see its module docs for what it was exercised against and how to run it on a robot.
 //!
-//! **A real Sawyer backend** (a later task, `intera`) implements the same trait: on `execute` it
+//! **The intera backend** implements the same trait: on `execute` it
 //! enables the robot (`/robot/set_super_enable`), streams `plan.joint_target(t)` as
 //! `intera_core_msgs/JointCommand` in POSITION_MODE on `/robot/limb/right/joint_command` at
 //! ≥ 100 Hz (Intera times out otherwise; `sample_period_s` is the plan's own resolution, the
 //! backend interpolates between samples), sends each [`GripperCommand`] to the Robotiq 2F-85's
 //! Modbus driver at its time, watches `/robot/joint_states` for tracking error, and stops (holds
 //! position) on the first fault, returning it as an error. The plan it receives has already
-//! passed [`crate::safety`]; the backend re-checks nothing but its own connection.
+//! passed [`crate::safety`]; the backend re-checks nothing but its own connection (and how far
+//! the arm is from the plan's start).
 //!
 //! ```
 //! use rpx_executor::backend::{Backend, MotionPlan, JointSample, GripperCommand, dry_run::DryRun};
@@ -25,6 +28,8 @@
 //! ```
 
 pub mod dry_run;
+#[cfg(feature = "intera")]
+pub mod intera;
 #[cfg(feature = "sim")]
 pub mod sim;
 
@@ -130,6 +135,9 @@ pub enum BackendError {
     Sim(String),
     #[error("{0}")]
     Unavailable(String),
+    /// The real robot (intera backend) failed or stopped on a fault.
+    #[error("{0}")]
+    Robot(String),
 }
 
 /// Something that executes a checked plan.

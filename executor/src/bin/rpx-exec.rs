@@ -3,6 +3,8 @@
 //!
 //! ```text
 //! rpx-exec --index index --backend sim --scene grasp_can --seed 3 "grasp the can"
+//! rpx-exec --index index --backend intera --observation obs.mcap --gripper-port /dev/ttyUSB0 \
+//!     --speed-scale 0.3 --execute "grasp the can"     # the real Sawyer (ROS_MASTER_URI)
 //! rpx-exec --index index --backend dry-run --observation obs.mcap --plan-out plan.json "wipe the table"
 //! ```
 use std::path::PathBuf;
@@ -23,6 +25,9 @@ enum BackendKind {
     Sim,
     /// Validate the plan and write it (--plan-out); nothing moves.
     DryRun,
+    /// The real Sawyer over ROS 1 (Intera) with the Robotiq 2F-85 over Modbus RTU. A dry run
+    /// (validate, print, --plan-out) unless --execute is given.
+    Intera,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -74,6 +79,10 @@ struct Cli {
     /// `rpx-sim observe` writes one).
     #[arg(long)]
     observation: Option<PathBuf>,
+    /// Camera-to-base calibration (TOML, see `rpx_executor::calibration`): replaces the
+    /// observation's own; needed for recordings that carry none (a real head camera's).
+    #[arg(long)]
+    calibration: Option<PathBuf>,
     /// Size of the frame rendered from --scene.
     #[arg(long, default_value_t = 640)]
     width: u32,
@@ -126,6 +135,26 @@ struct Cli {
     /// Also print the full report (retrieval, keypoints, fits, steps, outcome) as JSON on stdout.
     #[arg(long)]
     json: bool,
+    /// --backend intera: really move the robot. Without it the intera backend only validates
+    /// and prints the plan (and writes --plan-out).
+    #[arg(long)]
+    execute: bool,
+    /// --backend intera: the robot's ROS master.
+    #[arg(long, env = "ROS_MASTER_URI", default_value = "http://localhost:11311")]
+    ros_master: String,
+    /// --backend intera: the Robotiq 2F-85's serial device (its USB–RS485 adapter, e.g.
+    /// /dev/ttyUSB0; `rpx-sim intera-node --gripper-link` makes a pty for the simulated one).
+    #[arg(long)]
+    gripper_port: Option<String>,
+    /// --backend intera: slow the plan down by this factor (0 < s ≤ 1).
+    #[arg(long, default_value_t = 1.0)]
+    speed_scale: f64,
+    /// --backend intera: stop when joint states are silent this long (ms).
+    #[arg(long, default_value_t = 100)]
+    state_timeout_ms: u64,
+    /// --backend intera: stop and hold when a joint is further than this from its command (rad).
+    #[arg(long, default_value_t = 0.2)]
+    max_tracking_error: f64,
 }
 
 fn print_step(s: &Step) {
@@ -160,9 +189,13 @@ fn run(cli: Cli) -> Result<()> {
         bail!("--scene needs rpx-exec built with the `sim` feature");
     }
 
+    let calibration = match &cli.calibration {
+        Some(p) => Some(rpx_executor::calibration::load_camera_to_base(p).context("--calibration")?),
+        None => None,
+    };
     let t_obs = std::time::Instant::now();
-    let obs = match &cli.observation {
-        Some(p) => Observation::from_recording(p).with_context(|| format!("--observation {}", p.display()))?,
+    let mut obs = match &cli.observation {
+        Some(p) => Observation::from_recording_with(p, calibration).with_context(|| format!("--observation {}", p.display()))?,
         None => {
             #[cfg(feature = "sim")]
             {
@@ -173,6 +206,9 @@ fn run(cli: Cli) -> Result<()> {
             unreachable!("checked above")
         }
     };
+    if let Some(c) = calibration {
+        obs.camera_to_base = c;
+    }
     eprintln!("[  observe] {:>9.4} s  {} ({}×{})", t_obs.elapsed().as_secs_f64(), obs.source, obs.intrinsics.width, obs.intrinsics.height);
 
     let mut cfg = Config::default();
@@ -220,8 +256,55 @@ fn run(cli: Cli) -> Result<()> {
     }
 
     let t_exec = std::time::Instant::now();
+    let mut executed = cli.backend == BackendKind::Sim;
     let outcome = match cli.backend {
         BackendKind::DryRun => DryRun::new(cli.plan_out.clone()).execute(&planned.plan)?,
+        BackendKind::Intera if !cli.execute => {
+            let o = DryRun::new(cli.plan_out.clone()).execute(&planned.plan)?;
+            eprintln!(
+                "intera: dry run: the plan ({} joint samples over {:.2} s, {} gripper commands) is valid; nothing was sent to the robot at {}. Add --execute to move it.",
+                planned.plan.joints.len(),
+                planned.plan.duration(),
+                planned.plan.gripper.len(),
+                cli.ros_master
+            );
+            o
+        }
+        BackendKind::Intera => {
+            if let Some(p) = &cli.plan_out {
+                DryRun::new(Some(p.clone())).execute(&planned.plan)?;
+            }
+            #[cfg(feature = "intera")]
+            {
+                use rpx_executor::backend::intera::{InteraBackend, InteraOptions};
+                let mut o = InteraOptions::new(&cli.ros_master);
+                o.gripper_port = cli.gripper_port.clone();
+                o.speed_scale = cli.speed_scale;
+                o.state_timeout = std::time::Duration::from_millis(cli.state_timeout_ms);
+                o.max_tracking_error = cli.max_tracking_error;
+                let mut robot = InteraBackend::new(o)?;
+                let cancel = robot.cancel_flag();
+                // Ctrl-C (or SIGTERM) while streaming: the backend holds the arm and returns an error.
+                ctrlc::set_handler(move || {
+                    eprintln!("rpx-exec: stop requested: holding the arm");
+                    cancel.store(true, std::sync::atomic::Ordering::SeqCst);
+                })
+                .context("installing the Ctrl-C handler")?;
+                eprintln!("intera: executing on {} (speed scale {})", cli.ros_master, cli.speed_scale);
+                executed = true;
+                match robot.execute(&planned.plan) {
+                    Ok(o) => o,
+                    // A fault stopped the arm: say so and exit now (the models and the index need
+                    // no clean-up; dropping them would only delay the operator's message).
+                    Err(e) => {
+                        eprintln!("rpx-exec: error: {e}\nno further commands are sent to the robot");
+                        std::process::exit(1);
+                    }
+                }
+            }
+            #[cfg(not(feature = "intera"))]
+            bail!("--backend intera needs rpx-exec built with the `intera` feature")
+        }
         BackendKind::Sim => {
             if let Some(p) = &cli.plan_out {
                 DryRun::new(Some(p.clone())).execute(&planned.plan)?;
@@ -239,6 +322,7 @@ fn run(cli: Cli) -> Result<()> {
     let verdict = match outcome.success {
         Some(true) => "success",
         Some(false) => "failure",
+        None if executed => "executed (this backend has no success check)",
         None => "not executed (dry run)",
     };
     eprintln!("outcome: {verdict}");

@@ -1,0 +1,249 @@
+//! `rpx-exec --backend intera --execute` end to end through ROS 1, on loopback:
+//! - a real ROS master (`rosmaster` from Debian's `ros-core`, installed by setup/setup.sh);
+//! - `rpx-sim intera-node`: the MuJoCo Sawyer of the grasp_can scene behind the Intera topics
+//!   (real TCPROS encoding of the Intera message types), and the MuJoCo 2F-85 behind the Robotiq
+//!   register map on a `socat` pty pair (Modbus RTU);
+//! - `rpx-exec` with the same skill index fixture as tests/executor_e2e.rs (five grasp-can demos
+//!   synthesised from the simulated world) and an observation from `rpx-sim observe`.
+//!
+//! Checked: the task's success check passes at the node (the can is lifted and held by both
+//! fingers), the JointCommand stream measured where the node receives it is ≥ 100 Hz; and when
+//! the node is killed mid-trajectory, rpx-exec stops with an error naming the silent joint
+//! states within 200 ms of the kill.
+//!
+//! Needs `rosmaster` and `socat` on PATH (setup/setup.sh installs both) and the workspace
+//! binaries (`cargo build --workspace --bins`).
+mod executor_common;
+
+use std::io::{BufRead, BufReader};
+use std::net::{TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::sync::{Arc, Mutex, OnceLock};
+use std::time::{Duration, Instant};
+
+use rpx_executor::sim_demos::DemoClip;
+use rpx_robot::intera::ros::roslibrust::ros1::NodeHandle;
+use rpx_robot::intera::ros::JointCommand;
+use rpx_sim::tasks::TaskKind;
+
+/// The live scene (the sim backend's e2e test grasps this one too).
+const LIVE_SEED: u64 = 12;
+
+/// One ROS master at a time: the two tests share the 2 cores and the real-time simulation.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn fixture() -> &'static (PathBuf, PathBuf) {
+    static F: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
+    F.get_or_init(|| {
+        let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("executor_intera");
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let demos: Vec<DemoClip> = [1u64, 2, 3, 4, 5].iter().map(|&s| DemoClip::new(TaskKind::GraspCan, s, "grasp the can on the table", "grasp")).collect();
+        let others = [("wipe the marker off the table", "wipe"), ("open the box lid", "grasp"), ("turn on the light switch", "press")];
+        executor_common::build(&dir, "cans", &demos, &others);
+        let obs = dir.join("obs.mcap");
+        let st = Command::new(rpx::bin("rpx-sim"))
+            .args(["observe", "--task", "grasp_can", "--seed", &LIVE_SEED.to_string(), "-o"])
+            .arg(&obs)
+            .status()
+            .expect("run rpx-sim observe");
+        assert!(st.success(), "rpx-sim observe failed");
+        (dir, obs)
+    })
+}
+
+/// Fail loudly, with what to do, when a tool the test needs is missing.
+fn require(tool: &str, package: &str) {
+    let found = std::env::var_os("PATH").is_some_and(|p| std::env::split_paths(&p).any(|d| d.join(tool).is_file()));
+    assert!(found, "`{tool}` is not on PATH: this test needs a real ROS 1 master and a pty pair. Run `make setup` (setup/setup.sh installs Debian's `{package}`) or `sudo apt-get install {package}`");
+}
+
+/// `rosmaster --core` on a free port; killed on drop.
+struct Master {
+    child: Child,
+    uri: String,
+}
+
+impl Master {
+    fn start() -> Master {
+        require("rosmaster", "ros-core");
+        require("socat", "socat");
+        let port = TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map(|a| a.port()).expect("a free local port");
+        let child = Command::new("rosmaster")
+            .args(["--core", "-p", &port.to_string()])
+            .env("ROS_HOME", std::env::temp_dir().join("rpx-ros-home"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("rosmaster starts");
+        let t0 = Instant::now();
+        while TcpStream::connect(("127.0.0.1", port)).is_err() {
+            assert!(t0.elapsed() < Duration::from_secs(15), "rosmaster did not listen on {port}");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        Master { child, uri: format!("http://127.0.0.1:{port}") }
+    }
+}
+
+impl Drop for Master {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// `rpx-sim intera-node` with its stderr echoed; killed on drop.
+struct SimNode {
+    child: Child,
+    gripper: PathBuf,
+    report: PathBuf,
+}
+
+impl SimNode {
+    fn start(master: &str, dir: &Path, name: &str) -> SimNode {
+        let gripper = dir.join(format!("{name}-gripper"));
+        let report = dir.join(format!("{name}-report.json"));
+        let _ = std::fs::remove_file(&report);
+        let mut child = Command::new(rpx::bin("rpx-sim"))
+            .args(["intera-node", "--task", "grasp_can", "--seed", &LIVE_SEED.to_string(), "--master", master, "--gripper-link"])
+            .arg(&gripper)
+            .arg("--report")
+            .arg(&report)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("rpx-sim intera-node starts (cargo build --workspace --bins)");
+        let (tx, rx) = mpsc::channel();
+        let err = child.stderr.take().expect("piped stderr");
+        std::thread::spawn(move || {
+            for line in BufReader::new(err).lines().map_while(Result::ok) {
+                eprintln!("[node] {line}");
+                if line.contains(": ready:") {
+                    let _ = tx.send(());
+                }
+            }
+        });
+        rx.recv_timeout(Duration::from_secs(60)).expect("rpx-sim intera-node reported ready within 60 s");
+        SimNode { child, gripper, report }
+    }
+
+    /// SIGINT (the node's normal end), then its report.
+    fn finish(mut self) -> serde_json::Value {
+        let st = Command::new("kill").args(["-INT", &self.child.id().to_string()]).status().expect("kill runs");
+        assert!(st.success());
+        let t0 = Instant::now();
+        loop {
+            if let Some(s) = self.child.try_wait().expect("wait for the node") {
+                assert!(s.success(), "intera-node exited with {s}");
+                break;
+            }
+            assert!(t0.elapsed() < Duration::from_secs(20), "intera-node did not stop on SIGINT");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        serde_json::from_slice(&std::fs::read(&self.report).expect("the node wrote its report")).expect("report JSON")
+    }
+}
+
+impl Drop for SimNode {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn rpx_exec(index: &Path, obs: &Path, master: &str, gripper: &Path) -> Command {
+    let mut c = Command::new(rpx::bin("rpx-exec"));
+    c.arg("--index")
+        .arg(index)
+        .args(["--dataset", "cans", "--backend", "intera", "--observation"])
+        .arg(obs)
+        .args(["--ros-master", master, "--gripper-port"])
+        .arg(gripper)
+        .args(["--execute", "grasp the can"]);
+    c
+}
+
+#[test]
+fn the_ros_path_grasps_the_can_with_commands_at_100_hz() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (dir, obs) = fixture();
+    let master = Master::start();
+    let node = SimNode::start(&master.uri, dir, "ok");
+    let out = rpx_exec(dir, obs, &master.uri, &node.gripper).output().expect("run rpx-exec");
+    let err = String::from_utf8_lossy(&out.stderr);
+    eprintln!("{err}");
+    assert!(out.status.success(), "rpx-exec --backend intera failed:\n{err}");
+    assert!(err.contains("intera: executing on") && err.contains("streamed") && err.contains("outcome: executed"), "{err}");
+    let report = node.finish();
+    eprintln!("node report: {}", serde_json::to_string(&report["check"]).unwrap());
+    let c = &report["commands"];
+    let (count, rate, max_gap) = (c["count"].as_u64().unwrap(), c["rate_hz"].as_f64().unwrap(), c["max_gap_s"].as_f64().unwrap());
+    eprintln!("JointCommand at the node: {count} commands, {rate:.1} Hz, max gap {:.1} ms, p99 gap {:.1} ms", max_gap * 1e3, c["p99_gap_s"].as_f64().unwrap() * 1e3);
+    assert_eq!(report["enabled"], true, "rpx-exec enabled the robot through /robot/set_super_enable");
+    assert_eq!(c["rejected"], 0, "{c}");
+    assert!(rate >= 100.0, "JointCommand rate at the node {rate:.1} Hz is below 100 Hz");
+    // The grasp plan streams for several seconds.
+    assert!(count > 300, "{count} commands");
+    assert!(report["gripper_modbus_requests"].as_u64().unwrap() > 5, "the gripper was driven over Modbus: {report}");
+    assert_eq!(report["check"]["success"], true, "the task failed through the ROS path: {}", report["check"]);
+    assert!(report["check"]["detail"].as_str().unwrap().contains("held between both fingers: true"));
+}
+
+#[test]
+fn killing_the_node_mid_trajectory_stops_rpx_exec_within_200_ms() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (dir, obs) = fixture();
+    let master = Master::start();
+    let mut node = SimNode::start(&master.uri, dir, "kill");
+    // Watch the command stream as a second subscriber, to kill the node mid-trajectory.
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
+    let seen = Arc::new(Mutex::new(0usize));
+    let s2 = seen.clone();
+    let _watcher = rt.block_on(async {
+        let nh = NodeHandle::new(&master.uri, "/test_watcher").await.expect("watcher registers");
+        let mut sub = nh.subscribe::<JointCommand>("/robot/limb/right/joint_command", 1000).await.expect("subscribe");
+        tokio::spawn(async move {
+            while let Some(m) = sub.next().await {
+                if m.is_ok() {
+                    *s2.lock().unwrap() += 1;
+                }
+            }
+        });
+        nh
+    });
+    let mut exec = rpx_exec(dir, obs, &master.uri, &node.gripper).stderr(Stdio::piped()).spawn().expect("run rpx-exec");
+    let err = exec.stderr.take().unwrap();
+    let log = Arc::new(Mutex::new(String::new()));
+    let l2 = log.clone();
+    std::thread::spawn(move || {
+        for line in BufReader::new(err).lines().map_while(Result::ok) {
+            eprintln!("[exec] {line}");
+            l2.lock().unwrap().push_str(&(line + "\n"));
+        }
+    });
+    // 150 commands: 1.5 s into the stream, well before the grasp plan ends.
+    let t0 = Instant::now();
+    while *seen.lock().unwrap() < 150 {
+        assert!(exec.try_wait().unwrap().is_none(), "rpx-exec ended before the kill:\n{}", log.lock().unwrap());
+        assert!(t0.elapsed() < Duration::from_secs(300), "no command stream from rpx-exec");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let killed = Instant::now();
+    node.child.kill().expect("SIGKILL the node");
+    let status = loop {
+        if let Some(s) = exec.try_wait().unwrap() {
+            break s;
+        }
+        assert!(killed.elapsed() < Duration::from_secs(5), "rpx-exec kept running after the node died");
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    let reaction = killed.elapsed();
+    std::thread::sleep(Duration::from_millis(100));
+    let log = log.lock().unwrap().clone();
+    eprintln!("rpx-exec exited {:.1} ms after the node was killed ({status})", reaction.as_secs_f64() * 1e3);
+    assert!(!status.success(), "{log}");
+    assert!(log.contains("joint states on /robot/joint_states stopped"), "the error names the silent joint states:\n{log}");
+    assert!(reaction < Duration::from_millis(200), "rpx-exec took {reaction:?} to stop after the kill");
+}
