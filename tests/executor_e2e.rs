@@ -1,8 +1,8 @@
 //! `rpx-exec` end to end on a skill index synthesised from the simulated world (real renders,
 //! real DINO descriptors, oracle hand trajectories; see `rpx_executor::sim_demos`) and a live
 //! observation written by `rpx-sim observe`: the dry run writes a plan that passes safety and
-//! grasps where the live can is; unknown commands, unsafe demonstrations and the unimplemented
-//! KAT path stop with a clear error, exit non-zero and write no plan.
+//! grasps where the live can is; unknown commands and unsafe demonstrations stop with a clear
+//! error, exit non-zero and write no plan; `--imitate kat` runs against a real llama.cpp server.
 mod executor_common;
 
 use std::path::{Path, PathBuf};
@@ -135,14 +135,120 @@ fn a_trajectory_through_the_table_is_rejected_by_name() {
     assert!(!plan_path.exists(), "no plan may be written");
 }
 
+/// llama.cpp's OpenAI-compatible server (`python -m llama_cpp.server` from the venv that
+/// setup/llm.sh builds) on a free loopback port; killed when dropped.
+struct LlamaServer {
+    child: std::process::Child,
+    url: String,
+    log: PathBuf,
+}
+
+impl LlamaServer {
+    fn start(log: PathBuf) -> Self {
+        let env_file = rpx::workspace_root().join(".rpx/llm.env");
+        let env = std::fs::read_to_string(&env_file).unwrap_or_else(|e| panic!("{}: {e}: run `make setup` (setup/llm.sh builds the LLM server's venv)", env_file.display()));
+        let var = |k: &str| env.lines().find_map(|l| l.strip_prefix(&format!("{k}="))).unwrap_or_else(|| panic!("{} has no {k}", env_file.display())).to_string();
+        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        let out = std::fs::File::create(&log).unwrap();
+        let child = Command::new(var("RPX_LLM_PYTHON"))
+            .args(["-m", "llama_cpp.server", "--model", &var("RPX_LLM_GGUF"), "--host", "127.0.0.1", "--port", &port.to_string()])
+            .args(["--n_ctx", "8192", "--n_threads", "2"])
+            .stdout(out.try_clone().unwrap())
+            .stderr(out)
+            .spawn()
+            .expect("start python -m llama_cpp.server");
+        let server = LlamaServer { child, url: format!("http://127.0.0.1:{port}"), log };
+        // Up when /v1/models answers (the model loads in well under a second; Python imports take longer).
+        let t0 = std::time::Instant::now();
+        loop {
+            if let Ok(mut s) = std::net::TcpStream::connect(("127.0.0.1", port)) {
+                use std::io::{Read, Write};
+                let mut reply = String::new();
+                if s.write_all(b"GET /v1/models HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n").is_ok() && s.read_to_string(&mut reply).is_ok() && reply.starts_with("HTTP/1.1 200") {
+                    assert!(reply.contains("SmolLM2-135M"), "{reply}");
+                    return server;
+                }
+            }
+            assert!(t0.elapsed().as_secs() < 180, "llama_cpp.server did not answer /v1/models in 180 s: {}", std::fs::read_to_string(&server.log).unwrap_or_default());
+            std::thread::sleep(std::time::Duration::from_millis(250));
+        }
+    }
+}
+
+impl Drop for LlamaServer {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// `--imitate kat` against a real local LLM: llama.cpp's server with SmolLM2-135M-Instruct (the
+/// GGUF that ships offline). That model is far too small to imitate, so this is a plumbing
+/// check: the prompt reaches the server, its answers are parsed and validated, and the outcome
+/// is either a checked plan or the clear "answered garbage after N tries" error with no plan.
 #[test]
-fn kat_is_not_implemented_yet_and_stops_before_motion() {
-    let (dir, _) = fixture();
+fn kat_through_a_local_llama_cpp_server_plans_or_reports_garbage() {
+    let (dir, obs) = fixture();
+    let server = LlamaServer::start(dir.path().join("llama-server.log"));
     let plan_path = dir.path().join("kat.json");
-    let out = exec("cans", &["--imitate", "kat"], "grasp the can", &plan_path);
+    let _ = std::fs::remove_file(&plan_path);
+    let t0 = std::time::Instant::now();
+    // A short prompt (3 demos × 8 keypoints), few steps and tries: on 2 busy cores the server
+    // reads ~35 prompt tokens/s and writes 3–20 tokens/s (measured with 5 × 16 keypoints: 110 s).
+    let out = Command::new(rpx::bin("rpx-exec"))
+        .arg("--index")
+        .arg(dir.path())
+        .args(["--dataset", "cans", "--backend", "dry-run", "--observation"])
+        .arg(obs)
+        .arg("--plan-out")
+        .arg(&plan_path)
+        .args(["--imitate", "kat", "--llm-url", &server.url, "--llm-model", "smollm2", "--kat-steps", "4", "--kat-tries", "2", "-z", "3", "--keypoints", "8"])
+        .arg("grasp the can")
+        .env("RPX_LLM_TIMEOUT_S", "900")
+        .output()
+        .expect("run rpx-exec");
+    let secs = t0.elapsed().as_secs_f64();
+    let err = String::from_utf8_lossy(&out.stderr);
+    eprintln!("{err}\n(rpx-exec --imitate kat took {secs:.1} s)");
+    drop(server);
+    let log = std::fs::read_to_string(dir.path().join("llama-server.log")).unwrap();
+    // The requests reached the server and it answered them.
+    let answered = log.matches("\"POST /v1/chat/completions HTTP/1.1\" 200").count();
+    assert!((1..=2).contains(&answered), "{answered} chat completions answered; server log:\n{log}");
+    if out.status.success() {
+        assert!(err.contains("gave a valid trajectory at try"), "{err}");
+        let plan: MotionPlan = serde_json::from_slice(&std::fs::read(&plan_path).unwrap()).unwrap();
+        plan.validate(&Sawyer::load_default().unwrap()).unwrap();
+        eprintln!("outcome: a checked plan from the LLM's trajectory");
+    } else if err.contains("kat: the LLM answered garbage after 2 tries") {
+        assert_eq!(answered, 2, "both tries asked the server");
+        assert!(err.contains("try 1 (temperature 0.0)") && err.contains("try 2 (temperature 0.4)"), "{err}");
+        assert!(err.contains("nothing was executed"), "{err}");
+        assert!(!plan_path.exists(), "no plan may be written");
+        eprintln!("outcome: garbage, as expected of a 135M model");
+    } else {
+        // A well-formed answer inside the workspace that the later checks refuse.
+        assert!(err.contains("gave a valid trajectory at try"), "neither a plan nor the garbage error: {err}");
+        assert!(["gripper:", "IK:", "safety:", "timing:"].iter().any(|s| err.contains(s)) && err.contains("nothing was executed"), "{err}");
+        assert!(!plan_path.exists(), "no plan may be written");
+        eprintln!("outcome: a valid-looking trajectory that a later check refused");
+    }
+}
+
+/// Without a server URL KAT stops before anything else runs, saying what to give.
+#[test]
+fn kat_without_an_llm_url_is_a_clear_error_and_stops_before_motion() {
+    let plan_path = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("kat-nourl.json");
+    let out = Command::new(rpx::bin("rpx-exec"))
+        .args(["--index", "/nonexistent", "--observation", "/nonexistent.mcap", "--imitate", "kat", "--plan-out"])
+        .arg(&plan_path)
+        .arg("grasp the can")
+        .env_remove("RPX_LLM_URL")
+        .output()
+        .expect("run rpx-exec");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
-    assert!(err.contains("kat: not implemented yet"), "{err}");
+    assert!(err.contains("--imitate kat needs --llm-url URL (or RPX_LLM_URL)"), "{err}");
     assert!(!plan_path.exists());
 }
 
