@@ -7,9 +7,10 @@
 //!   synthesised from the simulated world) and an observation from `rpx-sim observe`.
 //!
 //! Checked: the task's success check passes at the node (the can is lifted and held by both
-//! fingers), the JointCommand stream measured where the node receives it is ≥ 100 Hz; and when
-//! the node is killed mid-trajectory, rpx-exec stops with an error naming the silent joint
-//! states within 200 ms of the kill.
+//! fingers), the JointCommand stream measured where the node receives it is ≥ 100 Hz; when the
+//! node is killed mid-trajectory, rpx-exec stops with an error naming the silent joint states
+//! within 200 ms of the kill; Ctrl-C stops the arm where it is; without `--execute` nothing is
+//! sent.
 //!
 //! Needs `rosmaster` and `socat` on PATH (setup/setup.sh installs both) and the workspace
 //! binaries (`cargo build --workspace --bins`).
@@ -246,4 +247,75 @@ fn killing_the_node_mid_trajectory_stops_rpx_exec_within_200_ms() {
     assert!(!status.success(), "{log}");
     assert!(log.contains("joint states on /robot/joint_states stopped"), "the error names the silent joint states:\n{log}");
     assert!(reaction < Duration::from_millis(200), "rpx-exec took {reaction:?} to stop after the kill");
+}
+
+#[test]
+fn without_execute_the_intera_backend_is_a_dry_run_and_sends_nothing() {
+    // Serial too: its planning would take the cores from the timing checks of the others.
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (dir, obs) = fixture();
+    let plan = dir.join("intera-dry-run.json");
+    let _ = std::fs::remove_file(&plan);
+    // No master at this address: a dry run must not even connect.
+    let out = Command::new(rpx::bin("rpx-exec"))
+        .arg("--index")
+        .arg(dir)
+        .args(["--dataset", "cans", "--backend", "intera", "--observation"])
+        .arg(obs)
+        .args(["--ros-master", "http://127.0.0.1:9", "--plan-out"])
+        .arg(&plan)
+        .arg("grasp the can")
+        .output()
+        .expect("run rpx-exec");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("intera: dry run") && err.contains("nothing was sent to the robot") && err.contains("Add --execute"), "{err}");
+    assert!(err.contains("outcome: not executed (dry run)"), "{err}");
+    let written: rpx_executor::backend::MotionPlan = serde_json::from_slice(&std::fs::read(&plan).expect("the plan was written")).expect("plan JSON");
+    assert!(written.joints.len() > 10 && written.gripper.iter().any(|g| g.closed > 0.5));
+}
+
+#[test]
+fn ctrl_c_stops_the_arm_where_it_is() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (dir, obs) = fixture();
+    let master = Master::start();
+    let node = SimNode::start(&master.uri, dir, "sigint");
+    let mut exec = rpx_exec(dir, obs, &master.uri, &node.gripper).stderr(Stdio::piped()).spawn().expect("run rpx-exec");
+    let err = exec.stderr.take().unwrap();
+    let (tx, rx) = mpsc::channel();
+    let log = Arc::new(Mutex::new(String::new()));
+    let l2 = log.clone();
+    std::thread::spawn(move || {
+        for line in BufReader::new(err).lines().map_while(Result::ok) {
+            eprintln!("[exec] {line}");
+            if line.contains("intera: executing on") {
+                let _ = tx.send(());
+            }
+            l2.lock().unwrap().push_str(&(line + "\n"));
+        }
+    });
+    rx.recv_timeout(Duration::from_secs(300)).expect("rpx-exec started executing");
+    // Enable + gripper activation take under a second; then 2 s into the 14 s grasp plan.
+    std::thread::sleep(Duration::from_secs(3));
+    let st = Command::new("kill").args(["-INT", &exec.id().to_string()]).status().expect("kill runs");
+    assert!(st.success());
+    let asked = Instant::now();
+    let status = loop {
+        if let Some(s) = exec.try_wait().unwrap() {
+            break s;
+        }
+        assert!(asked.elapsed() < Duration::from_secs(5), "rpx-exec did not stop on SIGINT");
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    eprintln!("rpx-exec stopped {:.1} ms after SIGINT", asked.elapsed().as_secs_f64() * 1e3);
+    std::thread::sleep(Duration::from_millis(100));
+    let log = log.lock().unwrap().clone();
+    assert!(!status.success(), "{log}");
+    assert!(log.contains("stopped on request") && log.contains("held the measured position"), "{log}");
+    let report = node.finish();
+    // Stopped early: far fewer commands than the whole plan's ~1,570, and the can was not lifted.
+    let count = report["commands"]["count"].as_u64().unwrap();
+    assert!(count > 150 && count < 800, "{count} commands");
+    assert_eq!(report["check"]["success"], false, "{}", report["check"]);
 }
