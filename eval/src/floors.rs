@@ -53,6 +53,13 @@ pub fn quick_defaults() -> Vec<Floor> {
     ]
 }
 
+/// The execution floor: the geometric imitator's mean success over tasks (Table 1) at least
+/// `bound`. Not among the defaults: it is switched on (`--exec-floor`) once the executor
+/// reaches a rate worth guarding.
+pub fn exec_floor(bound: f64) -> Floor {
+    Floor::at_least("exec_success_mean", "/execution/mean_success/geometric", bound)
+}
+
 /// Why a floor override was refused.
 #[derive(Debug, thiserror::Error)]
 pub enum FloorError {

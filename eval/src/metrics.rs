@@ -150,6 +150,44 @@ pub fn retrieval_scores(retrieved: &[bool], relevant: usize) -> RetrievalScores 
     RetrievalScores { retrieved: retrieved.len(), relevant, hits, precision, recall }
 }
 
+/// Keypoint consistency: how far the "same" keypoint lies from itself across demonstrations once
+/// every demonstration is in one common frame (the task object's, from the ground truth).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct KeypointSpread {
+    /// Per keypoint: RMS distance (cm) of its points from their centroid, over the
+    /// demonstrations where it has a point; None with fewer than two.
+    pub per_keypoint_cm: Vec<Option<f64>>,
+    /// Over the keypoints that have a spread.
+    pub cm: Option<Stats>,
+    pub demonstrations: usize,
+}
+
+/// The spread of `points[demo][k]` (all demonstrations in one frame, metres).
+pub fn keypoint_spread(points: &[Vec<Option<nalgebra::Point3<f64>>>]) -> KeypointSpread {
+    let k = points.iter().map(Vec::len).max().unwrap_or(0);
+    let per_keypoint_cm: Vec<Option<f64>> = (0..k)
+        .map(|j| {
+            let ps: Vec<Vector3<f64>> = points.iter().filter_map(|d| d.get(j).copied().flatten()).map(|p| p.coords).collect();
+            if ps.len() < 2 {
+                return None;
+            }
+            let c = ps.iter().sum::<Vector3<f64>>() / ps.len() as f64;
+            Some((ps.iter().map(|p| (p - c).norm_squared()).sum::<f64>() / ps.len() as f64).sqrt() * 100.0)
+        })
+        .collect();
+    let cm = Stats::of(&per_keypoint_cm.iter().flatten().copied().collect::<Vec<_>>());
+    KeypointSpread { per_keypoint_cm, cm, demonstrations: points.len() }
+}
+
+/// Mean and (population) standard deviation; None for an empty sample.
+pub fn mean_std(xs: &[f64]) -> Option<(f64, f64)> {
+    if xs.is_empty() {
+        return None;
+    }
+    let m = xs.iter().sum::<f64>() / xs.len() as f64;
+    Some((m, (xs.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / xs.len() as f64).sqrt()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -196,6 +234,34 @@ mod tests {
         let a = iso_wxyz([q.w, q.i, q.j, q.k], [1.0, 2.0, 3.0]);
         let b = iso_xyzw([q.i, q.j, q.k, q.w], [1.0, 2.0, 3.0]);
         assert!(a.rotation.angle_to(&b.rotation) < 1e-12 && a.rotation.angle_to(&q) < 1e-12);
+    }
+
+    #[test]
+    fn keypoint_spread_of_a_known_configuration() {
+        use nalgebra::Point3;
+        // Three keypoints of an object seen in three demonstrations, each demo's camera elsewhere.
+        // Keypoint 0 is exact in all; keypoint 1 is displaced ±1 cm along x in two demos and exact in
+        // the third (RMS from the centroid: sqrt(2/3) cm); keypoint 2 is seen only once.
+        let object = [Point3::new(0.0, 0.0, 0.0), Point3::new(0.1, 0.0, 0.0), Point3::new(0.0, 0.1, 0.0)];
+        let offsets = [0.01, -0.01, 0.0];
+        let demos: Vec<Vec<Option<Point3<f64>>>> = (0..3)
+            .map(|d| {
+                let cam = Isometry3::from_parts(Translation3::new(0.3 * d as f64, -0.2, 1.0), UnitQuaternion::from_euler_angles(0.2 * d as f64, 0.1, -0.3));
+                // Points as the camera sees them, then back to the object frame with the truth:
+                // the round trip must not add spread.
+                let seen: Vec<Option<Point3<f64>>> = object.iter().enumerate().map(|(k, p)| (k < 2 || d == 0).then(|| cam.inverse() * (p + Vector3::new(if k == 1 { offsets[d] } else { 0.0 }, 0.0, 0.0)))).collect();
+                seen.into_iter().map(|p| p.map(|p| cam * p)).collect()
+            })
+            .collect();
+        let s = keypoint_spread(&demos);
+        assert_eq!(s.demonstrations, 3);
+        assert!(s.per_keypoint_cm[0].unwrap() < 1e-9);
+        assert!((s.per_keypoint_cm[1].unwrap() - (2.0f64 / 3.0).sqrt()).abs() < 1e-9, "{s:?}");
+        assert_eq!(s.per_keypoint_cm[2], None);
+        assert_eq!(s.cm.unwrap().n, 2);
+        assert!(keypoint_spread(&[]).cm.is_none());
+        let (m, sd) = mean_std(&[0.0, 1.0]).unwrap();
+        assert!((m - 0.5).abs() < 1e-12 && (sd - 0.5).abs() < 1e-12);
     }
 
     #[test]

@@ -112,3 +112,37 @@ pub fn lines(path: &Path, title: &str, x_label: &str, series: &[(String, Vec<f64
     }
     root.present().map_err(|x| e(x.to_string()))
 }
+
+/// Mean ± standard deviation against x: a line through the means with an error bar at each
+/// point (e.g. success rate against Z, over tasks). `points`: (x, mean, std).
+pub fn mean_std_line(path: &Path, title: &str, x_label: &str, y_label: &str, points: &[(f64, f64, f64)], y_max: Option<f64>) -> Result<(), PlotError> {
+    let e = err(path);
+    let text = fonts_available();
+    let root = BitMapBackend::new(path, (900, 480)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    let xmin = points.iter().map(|p| p.0).fold(f64::INFINITY, f64::min);
+    let xmax = points.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
+    let (xmin, xmax) = if xmin.is_finite() && xmax > xmin { (xmin, xmax) } else { (0.0, 1.0) };
+    let pad = (xmax - xmin) * 0.05;
+    let ytop = y_max.unwrap_or_else(|| points.iter().map(|p| p.1 + p.2).fold(0.0f64, f64::max).max(1e-6) * 1.1);
+    let mut b = ChartBuilder::on(&root);
+    b.margin(15).x_label_area_size(if text { 40 } else { 5 }).y_label_area_size(if text { 55 } else { 5 });
+    if text {
+        b.caption(title, ("sans-serif", 22));
+    }
+    let mut chart = b.build_cartesian_2d((xmin - pad)..(xmax + pad), 0f64..ytop).map_err(|x| e(x.to_string()))?;
+    if text {
+        chart.configure_mesh().x_desc(x_label).y_desc(y_label).label_style(("sans-serif", 13)).draw().map_err(|x| e(x.to_string()))?;
+    }
+    let c = RGBColor(60, 110, 180);
+    chart.draw_series(LineSeries::new(points.iter().map(|p| (p.0, p.1)), c.stroke_width(2))).map_err(|x| e(x.to_string()))?;
+    chart.draw_series(points.iter().map(|p| Circle::new((p.0, p.1), 4, c.filled()))).map_err(|x| e(x.to_string()))?;
+    // Error bars as paths (plotters' ErrorBar needs its `errorbar` feature): the bar and its caps.
+    let cap = (xmax - xmin).max(1e-9) * 0.01;
+    for p in points {
+        let (lo, hi) = ((p.1 - p.2).max(0.0), (p.1 + p.2).min(ytop));
+        let paths = [vec![(p.0, lo), (p.0, hi)], vec![(p.0 - cap, lo), (p.0 + cap, lo)], vec![(p.0 - cap, hi), (p.0 + cap, hi)]];
+        chart.draw_series(paths.into_iter().map(|v| PathElement::new(v, c.stroke_width(2)))).map_err(|x| e(x.to_string()))?;
+    }
+    root.present().map_err(|x| e(x.to_string()))
+}

@@ -43,11 +43,12 @@ pub fn markdown(r: &Results, command: &str, plots: &[(String, String)]) -> Strin
     let _ = writeln!(s, "| tasks × demos | {} × {} ({}) |", c.tasks.len(), c.demos_per_task, c.tasks.join(", "));
     let _ = writeln!(s, "| recording | {}×{}, {} fps, {} frames, {:.1} s, {} task segments |", c.width, c.height, c.fps, r.recording.frames, r.recording.seconds, r.recording.task_segments);
     let _ = writeln!(s, "| pipeline | eval/pipelines/synthetic.toml (rplusx with `hands.source = \"device\"`) |");
-    let _ = writeln!(s, "| executor | rpx-exec --backend sim, {} episodes (scene seeds 0..{}) of {}, live frame {}×{} |", c.episodes, c.episodes, c.exec_tasks.iter().filter(|t| c.tasks.contains(t)).cloned().collect::<Vec<_>>().join(", "), c.exec_width, c.exec_height);
+    let _ = writeln!(s, "| executor | rpx-exec --backend sim, Table 1: {} scene seeds (0..{}) per task of {}; ablations: {} seeds; live frame {}×{} |", c.episodes, c.episodes, c.executed_tasks().join(", "), c.ablation_trials, c.exec_width, c.exec_height);
+    let _ = writeln!(s, "| configurations | {} |", c.configs.join(", ") + if c.llm_url.is_some() { ", kat" } else { "" });
     let _ = writeln!(s, "| machine | {} ({} logical CPUs) |", r.machine.cpu, r.machine.logical_cpus);
     let _ = writeln!(s, "| source | {} |", r.machine.source);
     let t = &r.timings;
-    let _ = writeln!(s, "| wall time | record {:.1} s, build {:.1} s, metrics {:.1} s, exec {:.1} s, total {:.1} s |\n", t.record_s, t.build_s, t.metrics_s, t.exec_s, t.total_s);
+    let _ = writeln!(s, "| wall time | record {:.1} s, build {:.1} s, metrics {:.1} s, oracle index {:.1} s, exec {:.1} s, succession {:.1} s, total {:.1} s |\n", t.record_s, t.build_s, t.metrics_s, t.oracle_s, t.exec_s, t.succession_s, t.total_s);
 
     if !r.floors.is_empty() {
         let _ = writeln!(s, "## Floors\n");
@@ -63,10 +64,27 @@ pub fn markdown(r: &Results, command: &str, plots: &[(String, String)]) -> Strin
         }
         let _ = writeln!(s);
     }
-    let Some(m) = &r.metrics else {
-        let _ = writeln!(s, "No stage metrics: see the errors above.");
-        return s;
-    };
+    match &r.metrics {
+        Some(m) => stage_markdown(&mut s, m),
+        None => {
+            let _ = writeln!(s, "No stage metrics: see the errors above.");
+        }
+    }
+    s.push_str(&consistency_markdown(r));
+    s.push_str(&language_markdown(r));
+    s.push_str(&execution_markdown(r));
+    s.push_str(&speed_markdown(r));
+    s.push_str(SIM_VS_PAPER);
+    if !plots.is_empty() {
+        let _ = writeln!(s, "\n## Plots\n");
+        for (file, title) in plots {
+            let _ = writeln!(s, "![{title}]({file})\n");
+        }
+    }
+    s
+}
+
+fn stage_markdown(s: &mut String, m: &crate::evaluate::StageMetrics) {
 
     let g = &m.segmentation;
     let _ = writeln!(s, "## Clip segmentation (frame level, clips vs ground-truth task segments)\n");
@@ -134,25 +152,222 @@ pub fn markdown(r: &Results, command: &str, plots: &[(String, String)]) -> Strin
         }
     }
 
-    let _ = writeln!(s, "\n## Execution (rpx-exec --backend sim)\n");
-    if let Some(n) = &r.execution.not_run {
+}
+
+/// The paper's Table 1 (FACTS.md: R+X, 10 trials per task) for the tasks the simulation has:
+/// (rpx-sim task, the paper's task, R+X success rate).
+pub const PAPER_TABLE1: &[(&str, &str, f64)] = &[
+    ("grasp_can", "can", 0.8),
+    ("grasp_beer", "beer", 0.8),
+    ("pick_up_phone", "phone", 0.7),
+    ("open_box", "box", 0.7),
+    ("close_microwave", "microwave", 0.8),
+    ("push_rack", "push", 0.8),
+    ("wipe_marker", "wipe", 0.7),
+    ("turn_on_light", "light", 0.6),
+];
+/// The paper's means over its 12 tasks: R+X, R3M-DiffLang, Octo.
+pub const PAPER_MEANS: [(&str, f64); 3] = [("R+X", 0.70), ("R3M-DiffLang", 0.55), ("Octo", 0.53)];
+
+fn rate(v: Option<f64>) -> String {
+    v.map_or("—".into(), |v| format!("{v:.2}"))
+}
+
+/// Table 1: one row per executed task, the paper's R+X beside each simulated configuration.
+pub fn table1_markdown(r: &Results) -> String {
+    let ex = &r.execution;
+    let mut s = String::new();
+    let tasks: Vec<&str> = ex.configs.first().map(|c| c.tasks.iter().map(|t| t.task.as_str()).collect()).unwrap_or_default();
+    if tasks.is_empty() {
+        return s;
+    }
+    let _ = write!(s, "| task | paper task | paper R+X (real, 10 trials) |");
+    for c in &ex.configs {
+        let _ = write!(s, " sim {} |", c.spec.name);
+    }
+    let _ = write!(s, "\n|---|---|---|");
+    for _ in &ex.configs {
+        let _ = write!(s, "---|");
+    }
+    let _ = writeln!(s);
+    let paper = |t: &str| PAPER_TABLE1.iter().find(|p| p.0 == t);
+    for t in &tasks {
+        let p = paper(t);
+        let _ = write!(s, "| {t} | {} | {} |", p.map_or("—", |p| p.1), rate(p.map(|p| p.2)));
+        for c in &ex.configs {
+            match c.task(t) {
+                Some(row) => {
+                    let ok = row.episodes.iter().filter(|e| e.outcome == "success").count();
+                    let _ = write!(s, " {:.2} ({ok}/{}) |", row.success_rate, row.episodes.len());
+                }
+                None => {
+                    let _ = write!(s, " — |");
+                }
+            }
+        }
+        let _ = writeln!(s);
+    }
+    let pm: Vec<f64> = tasks.iter().filter_map(|t| paper(t).map(|p| p.2)).collect();
+    let _ = write!(s, "| **mean** | these {} tasks | **{}** |", tasks.len(), rate((!pm.is_empty()).then(|| pm.iter().sum::<f64>() / pm.len() as f64)));
+    for c in &ex.configs {
+        let _ = write!(s, " **{}** ± {} |", rate(c.mean), rate(c.std));
+    }
+    let _ = writeln!(s);
+    let _ = writeln!(s, "\nThe paper's means over its 12 real tasks: {}. Its tasks without a simulated counterpart here: plate, wash, kettle, basket. Sim cells: success rate (successes/episodes); the mean row is the mean ± standard deviation over tasks.", PAPER_MEANS.iter().map(|(n, v)| format!("{n} {v:.2}")).collect::<Vec<_>>().join(", "));
+    s
+}
+
+fn execution_markdown(r: &Results) -> String {
+    let ex = &r.execution;
+    let c = &r.config;
+    let mut s = String::new();
+    let _ = writeln!(s, "\n## Table 1 in simulation (rpx-exec --backend sim)\n");
+    if let Some(n) = &ex.not_run {
         let _ = writeln!(s, "Not run: {n}");
+        return s;
+    }
+    let _ = writeln!(s, "Every executed task × scene seeds 0..{} (seed {} recording). Configurations:\n", c.episodes, c.seed);
+    for cr in &ex.configs {
+        let _ = writeln!(s, "- **{}**: {} (`rpx-exec --imitate {} -z {}`, index `{}`)", cr.spec.name, cr.spec.description, cr.spec.imitate, cr.spec.z, cr.spec.index.file_name().map(|f| f.to_string_lossy().to_string()).unwrap_or_default());
+    }
+    for (n, why) in &ex.skipped {
+        let _ = writeln!(s, "- **{n}**: not run — {why}");
+    }
+    let _ = writeln!(s);
+    s.push_str(&table1_markdown(r));
+
+    let _ = writeln!(s, "\n### Ablation: number of retrieved clips Z (geometric, scene seeds 0..{})\n", c.ablation_trials);
+    if ex.z_ablation.is_empty() {
+        let _ = writeln!(s, "Not run.");
     } else {
-        let _ = writeln!(s, "| task | episodes | successes | success rate | outcomes (scene seed: outcome — detail) |\n|---|---|---|---|---|");
-        for t in &r.execution.tasks {
-            let ok = t.episodes.iter().filter(|e| e.outcome == "success").count();
-            let d = t.episodes.iter().map(|e| format!("{}: {} — {}", e.scene_seed, e.outcome, e.detail)).collect::<Vec<_>>().join("<br>");
-            let _ = writeln!(s, "| {} | {} | {} | {:.2} | {} |", t.task, t.episodes.len(), ok, t.success_rate, d.replace('|', "/"));
+        let tasks: Vec<String> = ex.z_ablation[0].per_task.keys().cloned().collect();
+        let _ = writeln!(s, "| Z | {} | mean | std over tasks | episodes |\n|---|{}---|---|---|", tasks.join(" | "), "---|".repeat(tasks.len()));
+        for z in &ex.z_ablation {
+            let cells: Vec<String> = tasks.iter().map(|t| rate(z.per_task.get(t).copied())).collect();
+            let _ = writeln!(s, "| {} | {} | {} | {} | {} |", z.z, cells.join(" | "), rate(z.mean), rate(z.std), z.episodes);
+        }
+        let _ = writeln!(s, "\nWith {} demos per task, Z above that retrieves no more of the task's clips; retrieval's threshold and margin also cut the list (see Retrieval).", c.demos_per_task);
+    }
+
+    let _ = writeln!(s, "\n### Ablation: with and without distractors (the same episodes split by scene seed)\n");
+    let _ = writeln!(s, "| configuration | with distractors | without |\n|---|---|---|");
+    for d in &ex.distractors {
+        let _ = writeln!(s, "| {} | {} ({}/{}) | {} ({}/{}) |", d.config, rate(d.with_rate()), d.with_successes, d.with_episodes, rate(d.without_rate()), d.without_successes, d.without_episodes);
+    }
+
+    let _ = writeln!(s, "\n### Ablation: hard spatial generalisation\n");
+    let _ = writeln!(s, "Not run: the simulated task scenes (rpx-sim, sim/src/tasks.rs) place every task object on the table; none stacks an object on another, so the paper's object-on-top-of-another case has no scene here.");
+
+    let _ = writeln!(s, "\n### Ablation: learning in succession\n");
+    match &ex.succession {
+        None => {
+            let _ = writeln!(s, "Not run.");
+        }
+        Some(sc) => {
+            let _ = writeln!(s, "A second batch ({} × {} demos, recording seed {}, {} frames, recorded in {:.1} s) is added to the dataset; the index is rebuilt from the first build's index and metadata (incremental) and, for comparison, into an empty index (cold).\n", sc.batch_tasks.join(", "), sc.batch_demos_per_task, sc.batch_seed, sc.batch_frames, sc.record_s);
+            let n = |v: Option<u64>| v.map_or("—".into(), |v| v.to_string());
+            let _ = writeln!(s, "| build | wall time (s) | stage instances executed | cached |\n|---|---|---|---|");
+            let _ = writeln!(s, "| incremental (+ batch 2) | {:.1} | {} | {} |", sc.incremental_build_s, n(sc.incremental_executed), n(sc.incremental_cached));
+            let _ = writeln!(s, "| cold (both batches) | {:.1} | {} | 0 |", sc.cold_build_s, n(sc.cold_executed));
+            let _ = writeln!(s, "\nClips {} → {}. Same root manifest from both builds: {}.\n", sc.clips_before, sc.clips_after, sc.same_root.map_or("unknown".into(), |b| if b { "yes".to_string() } else { "NO".to_string() }));
+            if let (Some(b), Some(a)) = (&sc.before, &sc.after) {
+                let _ = writeln!(s, "| old task | before (first batch) | after (both batches) |\n|---|---|---|");
+                for t in &b.tasks {
+                    let after = a.task(&t.task).map(|x| x.success_rate);
+                    let _ = writeln!(s, "| {} | {:.2} | {} |", t.task, t.success_rate, rate(after));
+                }
+                let _ = writeln!(s, "| **mean** | **{}** | **{}** |", rate(b.mean), rate(a.mean));
+            }
+            if let Some(nt) = &sc.new_tasks {
+                let _ = writeln!(s, "\nNew tasks on the rebuilt index: {}.", nt.tasks.iter().map(|t| format!("{} {:.2}", t.task, t.success_rate)).collect::<Vec<_>>().join(", "));
+            }
+            for e in &sc.errors {
+                let _ = writeln!(s, "\nError: `{}`", e.replace('`', "'"));
+            }
         }
     }
-    if !plots.is_empty() {
-        let _ = writeln!(s, "\n## Plots\n");
-        for (file, title) in plots {
-            let _ = writeln!(s, "![{title}]({file})\n");
+
+    let _ = writeln!(s, "\n### Episodes\n");
+    let _ = writeln!(s, "| configuration | task | seed | distractors | outcome | seconds | detail |\n|---|---|---|---|---|---|---|");
+    for cr in &ex.configs {
+        for t in &cr.tasks {
+            for e in &t.episodes {
+                let _ = writeln!(s, "| {} | {} | {} | {} | {} | {:.1} | {} |", cr.spec.name, t.task, e.scene_seed, e.distractors, e.outcome, e.seconds, e.detail.replace('|', "/"));
+            }
         }
     }
     s
 }
+
+fn consistency_markdown(r: &Results) -> String {
+    let mut s = String::new();
+    if r.keypoint_consistency.is_empty() {
+        return s;
+    }
+    let _ = writeln!(s, "\n## Keypoint consistency (K common keypoints of a task's demos, in the task object's frame by the ground truth)\n");
+    let _ = writeln!(s, "Spread: RMS distance (cm) of each keypoint's points across the task's clips from their centroid; 0 when a keypoint lands on the same physical point of the object in every demo.\n");
+    let _ = writeln!(s, "| task | clips | K | keypoints with a spread | mean (cm) | median (cm) | max (cm) | note |\n|---|---|---|---|---|---|---|---|");
+    for t in &r.keypoint_consistency {
+        let st = t.spread.as_ref().and_then(|x| x.cm);
+        let _ = writeln!(s, "| {} | {} | {} | {} | {} | {} | {} | {} |", t.task, t.clips.len(), t.k, st.map_or(0, |x| x.n), opt(st.map(|x| x.mean)), opt(st.map(|x| x.median)), opt(st.map(|x| x.max)), t.error.as_deref().unwrap_or("").replace('|', "/"));
+    }
+    s
+}
+
+fn language_markdown(r: &Results) -> String {
+    let mut s = String::new();
+    if r.hard_language.is_empty() {
+        return s;
+    }
+    let _ = writeln!(s, "\n## Hard language (indirect commands, eval/src/language.rs; same retrieval as rpx-exec)\n");
+    let top = r.hard_language.iter().filter(|l| l.top_correct).count();
+    let _ = writeln!(s, "Best clip of the right task for {top} of {} commands.\n", r.hard_language.len());
+    let _ = writeln!(s, "| command | task | best clip's task | precision | recall | retrieved (task, cosine) |\n|---|---|---|---|---|---|");
+    for l in &r.hard_language {
+        let got = match &l.error {
+            Some(e) => format!("error: {e}"),
+            None => l.retrieved.iter().map(|(c, k, sc)| format!("{c} ({}, {sc:.2})", k.as_deref().unwrap_or("none"))).collect::<Vec<_>>().join("; "),
+        };
+        let _ = writeln!(s, "| {} | {} | {} | {:.2} | {:.2} | {} |", l.command, l.task, l.top_task.as_deref().unwrap_or("—"), l.scores.precision, l.scores.recall, got.replace('|', "/"));
+    }
+    s
+}
+
+fn speed_markdown(r: &Results) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "\n## Speed and memory ({}, {} logical CPUs, shared with other work while measured)\n", r.machine.cpu, r.machine.logical_cpus);
+    if !r.build_stages.is_empty() {
+        let _ = writeln!(s, "Compile (rpx-build, -j {}), per stage as rpx-build reports it:\n", r.config.jobs);
+        let _ = writeln!(s, "| stage | instances | executed | seconds | items | per second |\n|---|---|---|---|---|---|");
+        for st in &r.build_stages {
+            let _ = writeln!(s, "| {} | {} | {} | {:.3} | {} {} | {} |", st.stage, st.instances, st.executed, st.seconds, st.items, st.unit, st.per_s.map_or("—".into(), |v| format!("{v:.1} {}/s", st.unit)));
+        }
+    }
+    if !r.execution.latency.is_empty() {
+        let _ = writeln!(s, "\nrpx-exec latency per step over every episode that reached the step (seconds):\n");
+        let _ = writeln!(s, "| step | mean | median | RMS | max | n |\n|---|---|---|---|---|---|");
+        for l in &r.execution.latency {
+            let _ = writeln!(s, "| {} | {} |", l.step, stats_cells(&Some(l.seconds)));
+        }
+    }
+    let m = &r.memory;
+    let _ = writeln!(s, "\nPeak resident memory (MB): record-human {}, rpx-build {}, rpx-exec (largest episode) {}.", opt(m.record_mb), opt(m.build_mb), opt(m.exec_mb));
+    s
+}
+
+/// Where the simulation differs from the paper's real-world setting.
+pub const SIM_VS_PAPER: &str = "
+## Where this simulation differs from the paper
+
+- **World**: a MuJoCo scene (rpx-sim) with 8 of the paper's 12 tasks as simulated counterparts (plate, wash, kettle and basket have none); the paper used a real kitchen, a real Sawyer and a Robotiq 2F-85.
+- **Human video**: rendered, not filmed — an articulated capsule hand and arm doing minimum-jerk motions in four synthetic rooms, seen by a simulated chest camera; the paper's was one long real RealSense D455 video.
+- **Hands**: the synthetic pipeline reads the recording's device hand tracking (about 3 mm noise, drift, dropouts); the paper ran HaMeR on the RGB frames.
+- **Retrieval**: MiniLM over the embedded describer's captions (colour, size and motion of what the hand touched), not Gemini 1.5 Flash watching the video; captions name no object, so indirect commands have little to match.
+- **Imitation**: the geometric imitator (a robust rigid fit of keypoints) instead of KAT through GPT-4 Turbo, unless an LLM URL is given.
+- **Success checks**: rpx-sim's per-task checks (sim/src/tasks.rs), modelled on the paper's appendix criteria but measured exactly on simulator state.
+- **Trials and randomisation**: scene seeds randomise object pose, orientation, variant and distractors (in about half the seeds); the paper randomised by hand.
+- **Numbers**: the sim numbers are from one recording seed on a shared 2-core CPU machine; they are not a reproduction of the paper's real-world rates, only the same experiment run end to end on a simulated world.
+";
 
 /// Write `results.json`, the plots and `report.md` into `out`; the paths written.
 pub fn write_all(r: &Results, out: &Path, command: &str) -> Result<Vec<PathBuf>, ReportError> {
@@ -194,6 +409,23 @@ pub fn write_all(r: &Results, out: &Path, command: &str) -> Result<Vec<PathBuf>,
             }
         }
     }
+    let ex = &r.execution;
+    let means: Vec<(String, f64)> = ex.configs.iter().filter_map(|c| c.mean.map(|m| (c.spec.name.clone(), m))).collect();
+    if !means.is_empty() {
+        let p = out.join("table1_success.png");
+        match plot::bars(&p, "Mean success rate over tasks per configuration (sim Table 1)", &means) {
+            Ok(()) => plots.push(("table1_success.png".to_string(), "Mean success rate per configuration".to_string())),
+            Err(e) => plot_errors.push(e.to_string()),
+        }
+    }
+    let zs: Vec<(f64, f64, f64)> = ex.z_ablation.iter().filter_map(|z| Some((z.z as f64, z.mean?, z.std.unwrap_or(0.0)))).collect();
+    if !zs.is_empty() {
+        let p = out.join("success_vs_z.png");
+        match plot::mean_std_line(&p, "Success rate vs retrieved clips Z (mean ± std over tasks)", "Z", "success rate", &zs, Some(1.05)) {
+            Ok(()) => plots.push(("success_vs_z.png".to_string(), "Success rate vs Z (mean ± std over tasks)".to_string())),
+            Err(e) => plot_errors.push(e.to_string()),
+        }
+    }
     for (f, _) in &plots {
         written.push(out.join(f));
     }
@@ -215,4 +447,62 @@ fn short(clip: &str, task: &Option<String>) -> String {
     let c = clip.rsplit('/').next().unwrap_or(clip);
     let c = c.split_once('#').map_or(c.to_string(), |(_, i)| format!("#{i}"));
     format!("{c} {}", task.as_deref().unwrap_or("none"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiments::{ConfigRun, ExecSpec};
+    use crate::run::{Episode, Execution, Machine, MemoryPeaks, RecordingInfo, RunConfig, TaskExecution, Timings};
+
+    fn run(name: &str, rows: &[(&str, &[bool])]) -> ConfigRun {
+        let spec = ExecSpec { name: name.into(), description: format!("{name} config"), imitate: "geometric".into(), z: 10, index: "ix".into(), dataset: "synthetic".into(), env: vec![] };
+        let tasks = rows
+            .iter()
+            .map(|(t, oks)| {
+                let episodes: Vec<Episode> = oks.iter().enumerate().map(|(i, ok)| Episode { scene_seed: i as u64, outcome: if *ok { "success" } else { "failure" }.into(), detail: "d|x".into(), seconds: 2.0, distractors: i % 2, steps: vec![], max_rss_mb: None }).collect();
+                let n = oks.iter().filter(|o| **o).count();
+                TaskExecution { task: t.to_string(), command: t.to_string(), success_rate: n as f64 / oks.len() as f64, episodes }
+            })
+            .collect();
+        ConfigRun::from_tasks(spec, tasks)
+    }
+
+    fn results(configs: Vec<ConfigRun>) -> Results {
+        Results {
+            format: 2,
+            config: RunConfig::quick(1),
+            machine: Machine { cpu: "cpu".into(), logical_cpus: 2, source: "abc".into() },
+            recording: RecordingInfo::default(),
+            timings: Timings::default(),
+            stage_errors: vec![],
+            metrics: None,
+            build_stages: vec![],
+            memory: MemoryPeaks::default(),
+            keypoint_consistency: vec![],
+            hard_language: vec![],
+            oracle: None,
+            execution: Execution { configs, ..Default::default() },
+            floors: vec![],
+        }
+    }
+
+    #[test]
+    fn table1_puts_the_paper_beside_each_configuration() {
+        let r = results(vec![run("geometric", &[("grasp_can", &[true, false]), ("turn_on_light", &[true, true])]), run("replay", &[("grasp_can", &[false, false]), ("turn_on_light", &[false, true])])]);
+        let t = table1_markdown(&r);
+        let lines: Vec<&str> = t.lines().collect();
+        assert_eq!(lines[0], "| task | paper task | paper R+X (real, 10 trials) | sim geometric | sim replay |");
+        assert_eq!(lines[2], "| grasp_can | can | 0.80 | 0.50 (1/2) | 0.00 (0/2) |");
+        assert_eq!(lines[3], "| turn_on_light | light | 0.60 | 1.00 (2/2) | 0.50 (1/2) |");
+        // Paper mean over these two tasks (0.8, 0.6); sim means ± std over tasks.
+        assert_eq!(lines[4], "| **mean** | these 2 tasks | **0.70** | **0.75** ± 0.25 | **0.25** ± 0.25 |");
+        assert!(t.contains("R3M-DiffLang 0.55") && t.contains("Octo 0.53"));
+        // The whole report carries the table, the ablation sections and the comparison with the paper.
+        let md = markdown(&r, "rpx-eval quick --seed 1", &[]);
+        for s in ["## Table 1 in simulation", "### Ablation: with and without distractors", "### Ablation: hard spatial generalisation", "## Where this simulation differs from the paper", "| geometric | grasp_can | 1 | 1 | failure | 2.0 | d/x |"] {
+            assert!(md.contains(s), "missing {s:?}");
+        }
+        assert!(table1_markdown(&results(vec![])).is_empty());
+    }
 }

@@ -15,8 +15,15 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
+use std::collections::BTreeMap;
+
+use crate::consistency::{keypoint_consistency, TaskSpread};
 use crate::evaluate::{evaluate_index, StageMetrics};
+use crate::experiments::{build_summary, first_seeds, run_config, stage_table, step_latency, ConfigRun, DistractorSplit, ExecSpec, StageTiming, StepLatency, Succession, ZPoint};
 use crate::floors::Checked;
+use crate::language::{hard_language, LanguageResult};
+use crate::measure::run_measured;
+use crate::oracle::{copy_index, write_oracle_index, OracleSummary};
 use crate::truth::Truth;
 
 /// The synthetic pipeline (`eval/pipelines/synthetic.toml`), built into the binary so a run
@@ -43,10 +50,36 @@ pub struct RunConfig {
     pub exec_height: u32,
     /// Parallel jobs of rpx-build.
     pub jobs: usize,
+    /// Table 1 configurations to run, in order (geometric, replay, oracle; kat is added when
+    /// `llm_url` is set).
+    #[serde(default = "default_configs")]
+    pub configs: Vec<String>,
+    /// Z values of the retrieval ablation (Z = 10 reuses Table 1's geometric episodes).
+    #[serde(default)]
+    pub z_values: Vec<usize>,
+    /// Scene seeds (0..n) per task of the Z ablation and of learning in succession.
+    #[serde(default)]
+    pub ablation_trials: usize,
+    /// Learning in succession: tasks and demos per task of the second batch (none: skipped).
+    #[serde(default)]
+    pub succession_tasks: Vec<String>,
+    #[serde(default)]
+    pub succession_demos: usize,
+    /// An OpenAI-compatible LLM server for the KAT configuration, and its model name.
+    #[serde(default)]
+    pub llm_url: Option<String>,
+    #[serde(default)]
+    pub llm_model: Option<String>,
+}
+
+fn default_configs() -> Vec<String> {
+    ["geometric", "replay", "oracle"].map(String::from).to_vec()
 }
 
 impl RunConfig {
-    /// `rpx-eval quick`: 4 tasks × 2 demos at 320×240, 15 fps; 2 episodes of 3 tasks.
+    /// `rpx-eval quick` (CI): 4 tasks × 2 demos at 320×240, 15 fps; Table 1 with 2 scene seeds
+    /// per task (geometric, replay, oracle); Z ∈ {1, 5, 10, 20} and learning in succession (one
+    /// new task, 2 demos) with 1 seed per task.
     pub fn quick(seed: u64) -> Self {
         RunConfig {
             mode: "quick".into(),
@@ -56,27 +89,42 @@ impl RunConfig {
             width: 320,
             height: 240,
             fps: 15,
-            exec_tasks: ["grasp_can", "close_microwave", "wipe_marker"].map(String::from).to_vec(),
+            exec_tasks: ["grasp_can", "wipe_marker", "close_microwave", "turn_on_light"].map(String::from).to_vec(),
             episodes: 2,
             exec_width: 320,
             exec_height: 240,
             jobs: 2,
+            configs: default_configs(),
+            z_values: vec![1, 5, 10, 20],
+            ablation_trials: 1,
+            succession_tasks: vec!["pick_up_phone".into()],
+            succession_demos: 2,
+            llm_url: None,
+            llm_model: None,
         }
     }
-    /// `rpx-eval full`: all eight tasks × 3 demos at 640×480, 30 fps; 5 episodes of 3 tasks.
+    /// `rpx-eval full` (`make eval`): all eight tasks × 10 demos at 320×240, 15 fps; Table 1 with
+    /// 10 scene seeds per task; the Z ablation with 5; learning in succession adds 3 more demos
+    /// of two tasks (every task is already in the first batch) and re-runs all tasks with 5.
     pub fn full(seed: u64) -> Self {
+        let all: Vec<String> = ["grasp_can", "grasp_beer", "pick_up_phone", "open_box", "close_microwave", "push_rack", "wipe_marker", "turn_on_light"].map(String::from).to_vec();
         RunConfig {
             mode: "full".into(),
-            tasks: ["grasp_can", "grasp_beer", "pick_up_phone", "open_box", "close_microwave", "push_rack", "wipe_marker", "turn_on_light"].map(String::from).to_vec(),
-            demos_per_task: 3,
-            width: 640,
-            height: 480,
-            fps: 30,
-            episodes: 5,
+            tasks: all.clone(),
+            exec_tasks: all,
+            demos_per_task: 10,
+            episodes: 10,
             exec_width: 640,
             exec_height: 480,
+            ablation_trials: 5,
+            succession_tasks: vec!["grasp_can".into(), "open_box".into()],
+            succession_demos: 3,
             ..Self::quick(seed)
         }
+    }
+    /// The tasks executed (those also recorded).
+    pub fn executed_tasks(&self) -> Vec<String> {
+        self.exec_tasks.iter().filter(|t| self.tasks.contains(t)).cloned().collect()
     }
 }
 
@@ -113,6 +161,10 @@ impl Machine {
 pub struct Timings {
     pub record_s: f64,
     pub build_s: f64,
+    #[serde(default)]
+    pub oracle_s: f64,
+    #[serde(default)]
+    pub succession_s: f64,
     pub metrics_s: f64,
     pub exec_s: f64,
     pub total_s: f64,
@@ -135,6 +187,15 @@ pub struct Episode {
     /// The last line rpx-exec printed about it.
     pub detail: String,
     pub seconds: f64,
+    /// Distractor objects in the scene (rpx_sim::tasks::TaskInstance of this seed).
+    #[serde(default)]
+    pub distractors: usize,
+    /// rpx-exec's timed steps, as it printed them.
+    #[serde(default)]
+    pub steps: Vec<crate::experiments::StepTime>,
+    /// Peak resident memory of the rpx-exec process, MB.
+    #[serde(default)]
+    pub max_rss_mb: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -145,11 +206,37 @@ pub struct TaskExecution {
     pub success_rate: f64,
 }
 
+/// Everything executed: Table 1 per configuration and the ablations.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct Execution {
-    pub tasks: Vec<TaskExecution>,
+    /// Table 1: one run per configuration (geometric first).
+    pub configs: Vec<ConfigRun>,
+    /// Configuration name → mean success over tasks (what the execution floor reads).
+    pub mean_success: BTreeMap<String, f64>,
+    pub z_ablation: Vec<ZPoint>,
+    pub distractors: Vec<DistractorSplit>,
+    pub succession: Option<Succession>,
+    /// rpx-exec's per-step latency over every episode.
+    pub latency: Vec<StepLatency>,
+    /// Configurations that could not run, with why.
+    pub skipped: Vec<(String, String)>,
     /// Why no episode ran, when none did.
     pub not_run: Option<String>,
+}
+
+impl Execution {
+    pub fn config(&self, name: &str) -> Option<&ConfigRun> {
+        self.configs.iter().find(|c| c.spec.name == name)
+    }
+}
+
+/// Peak resident memory of each child process, MB.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct MemoryPeaks {
+    pub record_mb: Option<f64>,
+    pub build_mb: Option<f64>,
+    /// The largest over every rpx-exec episode.
+    pub exec_mb: Option<f64>,
 }
 
 /// Everything a run produced; `results.json` is this, serialised.
@@ -163,6 +250,20 @@ pub struct Results {
     /// Steps that failed, each with its error (the metrics they would feed are missing).
     pub stage_errors: Vec<String>,
     pub metrics: Option<StageMetrics>,
+    /// rpx-build's per-stage table of the first (cold) build.
+    #[serde(default)]
+    pub build_stages: Vec<StageTiming>,
+    #[serde(default)]
+    pub memory: MemoryPeaks,
+    /// Keypoint consistency per task (spread after ground-truth alignment).
+    #[serde(default)]
+    pub keypoint_consistency: Vec<TaskSpread>,
+    /// Retrieval of the indirect commands (crate::language::HARD_COMMANDS).
+    #[serde(default)]
+    pub hard_language: Vec<LanguageResult>,
+    /// The ground-truth oracle index.
+    #[serde(default)]
+    pub oracle: Option<OracleSummary>,
     pub execution: Execution,
     /// Filled by the caller after checking.
     pub floors: Vec<Checked>,
@@ -191,16 +292,39 @@ pub fn sibling_binary(name: &str) -> Result<PathBuf, RunError> {
     Err(RunError::MissingBinary { bin: name.into(), exe: exe.display().to_string() })
 }
 
-/// Run `cmd`; Ok(stderr+stdout) on success, Err(the tail of the output) otherwise.
-fn run_logged(mut cmd: Command, what: &str) -> Result<String, String> {
-    let out = cmd.output().map_err(|e| format!("{what}: could not start: {e}"))?;
-    let text = format!("{}{}", String::from_utf8_lossy(&out.stderr), String::from_utf8_lossy(&out.stdout));
-    if out.status.success() {
-        Ok(text)
+/// Run `cmd`, measured; Ok((output, peak MB)) on success, Err(the tail of the output) otherwise.
+fn run_logged(cmd: Command, what: &str) -> Result<(String, f64), String> {
+    let out = run_measured(cmd).map_err(|e| format!("{what}: could not start: {e}"))?;
+    let text = format!("{}{}", out.stderr, out.stdout);
+    if out.success {
+        Ok((text, out.max_rss_mb))
     } else {
         let tail: Vec<&str> = text.lines().rev().take(12).collect::<Vec<_>>().into_iter().rev().collect();
-        Err(format!("{what} failed ({}): {}", out.status, tail.join("\n")))
+        let status = out.code.map_or("killed by a signal".to_string(), |c| format!("exit status {c}"));
+        Err(format!("{what} failed ({status}): {}", tail.join("\n")))
     }
+}
+
+/// `rpx-sim record-human` into `out`.
+fn record(sim: &Path, tasks: &[String], demos: usize, seed: u64, cfg: &RunConfig, out: &Path) -> Result<(String, f64), String> {
+    let mut c = Command::new(sim);
+    c.arg("record-human").arg("--tasks").arg(tasks.join(",")).args(["--demos-per-task", &demos.to_string(), "--seed", &seed.to_string()]);
+    c.args(["--width", &cfg.width.to_string(), "--height", &cfg.height.to_string(), "--fps", &cfg.fps.to_string(), "--no-progress", "-o"]).arg(out);
+    run_logged(c, "rpx-sim record-human")
+}
+
+/// `rpx-build build` of `dir/dataset.toml` into `dir/<index>`.
+fn build(bin: &Path, dir: &Path, index: &str, jobs: usize) -> Result<(String, f64), String> {
+    let mut c = Command::new(bin);
+    c.current_dir(dir).args(["--index", index, "build", "--dataset", "dataset.toml", "--pipeline", "synthetic.toml", "--no-progress", "-j", &jobs.to_string()]);
+    run_logged(c, "rpx-build build")
+}
+
+/// The dataset and pipeline files of a work directory.
+fn write_dataset(dir: &Path) -> Result<(), RunError> {
+    let io = |what: String| move |e| RunError::Io { what, source: e };
+    std::fs::write(dir.join("synthetic.toml"), SYNTHETIC_PIPELINE).map_err(io("writing the pipeline".into()))?;
+    std::fs::write(dir.join("dataset.toml"), "name = \"synthetic\"\nlicence = \"CC0-1.0\"\nprovenance = \"rpx-sim record-human (rpx-eval)\"\nrecordings = [\"recordings/*.mcap\"]\n").map_err(io("writing the dataset".into()))
 }
 
 /// Record, build, measure and execute. `work` keeps the recording and index there (else a
@@ -208,7 +332,7 @@ fn run_logged(mut cmd: Command, what: &str) -> Result<String, String> {
 pub fn run(cfg: &RunConfig, work: Option<&Path>) -> Result<Results, RunError> {
     let started = Instant::now();
     let sim = sibling_binary("rpx-sim")?;
-    let build = sibling_binary("rpx-build")?;
+    let build_bin = sibling_binary("rpx-build")?;
     let exec = sibling_binary("rpx-exec")?;
     let tmp;
     let dir = match work {
@@ -221,13 +345,18 @@ pub fn run(cfg: &RunConfig, work: Option<&Path>) -> Result<Results, RunError> {
     let io = |what: String| move |e| RunError::Io { what, source: e };
     std::fs::create_dir_all(dir.join("recordings")).map_err(io(format!("creating {}", dir.display())))?;
     let mut results = Results {
-        format: 1,
+        format: 2,
         config: cfg.clone(),
         machine: Machine::detect(),
         recording: RecordingInfo::default(),
         timings: Timings::default(),
         stage_errors: vec![],
         metrics: None,
+        build_stages: vec![],
+        memory: MemoryPeaks::default(),
+        keypoint_consistency: vec![],
+        hard_language: vec![],
+        oracle: None,
         execution: Execution::default(),
         floors: vec![],
     };
@@ -236,31 +365,35 @@ pub fn run(cfg: &RunConfig, work: Option<&Path>) -> Result<Results, RunError> {
     let rec = dir.join("recordings/long.mcap");
     let t = Instant::now();
     eprintln!("rpx-eval: recording {} tasks × {} demos at {}×{}, {} fps (seed {})", cfg.tasks.len(), cfg.demos_per_task, cfg.width, cfg.height, cfg.fps, cfg.seed);
-    let mut c = Command::new(&sim);
-    c.arg("record-human").arg("--tasks").arg(cfg.tasks.join(",")).args(["--demos-per-task", &cfg.demos_per_task.to_string(), "--seed", &cfg.seed.to_string()]);
-    c.args(["--width", &cfg.width.to_string(), "--height", &cfg.height.to_string(), "--fps", &cfg.fps.to_string(), "--no-progress", "-o"]).arg(&rec);
-    let recorded = run_logged(c, "rpx-sim record-human");
+    let recorded = record(&sim, &cfg.tasks, cfg.demos_per_task, cfg.seed, cfg, &rec);
     results.timings.record_s = t.elapsed().as_secs_f64();
-    if let Err(e) = recorded {
-        results.stage_errors.push(e);
-        results.execution.not_run = Some("no recording".into());
-        results.timings.total_s = started.elapsed().as_secs_f64();
-        return Ok(results);
+    match recorded {
+        Ok((_, mb)) => results.memory.record_mb = Some(mb),
+        Err(e) => {
+            results.stage_errors.push(e);
+            results.execution.not_run = Some("no recording".into());
+            results.timings.total_s = started.elapsed().as_secs_f64();
+            return Ok(results);
+        }
     }
 
     // 2. Compile it.
-    std::fs::write(dir.join("synthetic.toml"), SYNTHETIC_PIPELINE).map_err(io("writing the pipeline".into()))?;
-    std::fs::write(dir.join("dataset.toml"), "name = \"synthetic\"\nlicence = \"CC0-1.0\"\nprovenance = \"rpx-sim record-human (rpx-eval)\"\nrecordings = [\"recordings/*.mcap\"]\n").map_err(io("writing the dataset".into()))?;
+    write_dataset(&dir)?;
     let t = Instant::now();
     eprintln!("rpx-eval: building the index ({})", dir.join("index").display());
-    let mut c = Command::new(&build);
-    c.current_dir(&dir).args(["--index", "index", "build", "--dataset", "dataset.toml", "--pipeline", "synthetic.toml", "--no-progress", "-j", &cfg.jobs.to_string()]);
-    let built = run_logged(c, "rpx-build build");
+    let built = build(&build_bin, &dir, "index", cfg.jobs);
     results.timings.build_s = t.elapsed().as_secs_f64();
-    if let Err(e) = &built {
-        // A failed stage still leaves a (partial) index when others completed; measure that.
-        results.stage_errors.push(e.clone());
-    }
+    let build_text = match built {
+        Ok((text, mb)) => {
+            results.memory.build_mb = Some(mb);
+            text
+        }
+        Err(e) => {
+            // A failed stage still leaves a (partial) index when others completed; measure that.
+            results.stage_errors.push(e.clone());
+            e
+        }
+    };
 
     // 3. Stage metrics.
     let t = Instant::now();
@@ -283,6 +416,8 @@ pub fn run(cfg: &RunConfig, work: Option<&Path>) -> Result<Results, RunError> {
         };
         match rpx_core::index::Index::open(&dir.join("index"), Some("synthetic")) {
             Ok(index) => {
+                let clip_frames: u64 = index.clips().iter().map(|c| c.frames()).sum();
+                results.build_stages = stage_table(&build_text, truth.frames.len() as u64, clip_frames, index.clips().len() as u64);
                 let embedder = rpx_models::Registry::from_env().map_err(|e| e.to_string()).and_then(|r| rpx_models::text_embedding::TextEmbedder::from_registry(&r).map_err(|e| e.to_string()));
                 if let Err(e) = &embedder {
                     results.stage_errors.push(format!("loading the text embedder for retrieval: {e}"));
@@ -290,6 +425,10 @@ pub fn run(cfg: &RunConfig, work: Option<&Path>) -> Result<Results, RunError> {
                 match evaluate_index(&index, truth, embedder.as_ref().ok()) {
                     Ok(m) => {
                         index_ok = !m.segmentation.clip_labels.is_empty();
+                        results.keypoint_consistency = keypoint_consistency(&index, truth, &m.segmentation.clip_labels);
+                        if let Ok(e) = &embedder {
+                            results.hard_language = hard_language(&index, e, &m.segmentation.clip_labels, &cfg.tasks, &rpx_executor::retrieve::RetrievalParams::default());
+                        }
                         results.metrics = Some(m);
                     }
                     Err(e) => results.stage_errors.push(format!("evaluating the index: {e}")),
@@ -300,44 +439,183 @@ pub fn run(cfg: &RunConfig, work: Option<&Path>) -> Result<Results, RunError> {
     }
     results.timings.metrics_s = t.elapsed().as_secs_f64();
 
-    // 4. Executor episodes in the simulated world.
+    // 4. The ground-truth oracle index.
     let t = Instant::now();
-    let exec_tasks: Vec<&String> = cfg.exec_tasks.iter().filter(|t| cfg.tasks.contains(t)).collect();
-    if cfg.episodes == 0 || exec_tasks.is_empty() {
+    let oracle_dir = dir.join("index-oracle");
+    if let (true, Some(truth)) = (index_ok, &truth) {
+        let _ = std::fs::remove_dir_all(&oracle_dir);
+        match write_oracle_index(&dir.join("index"), &oracle_dir, "synthetic", truth) {
+            Ok(s) => results.oracle = Some(s),
+            Err(e) => results.stage_errors.push(format!("writing the oracle index: {e}")),
+        }
+    }
+    results.timings.oracle_s = t.elapsed().as_secs_f64();
+
+    // 5. Executor episodes in the simulated world.
+    let t = Instant::now();
+    let tasks = cfg.executed_tasks();
+    if cfg.episodes == 0 || tasks.is_empty() {
         results.execution.not_run = Some("no episodes requested (--episodes 0 or no executed task among the recorded ones)".into());
     } else if !index_ok {
         results.execution.not_run = Some("no index with clips to execute from".into());
     } else {
-        for task in exec_tasks {
-            let command = crate::evaluate::task_of_name(task).map(|k| k.command().to_string()).unwrap_or_else(|| task.clone());
-            let mut episodes = vec![];
-            for s in 0..cfg.episodes as u64 {
-                let te = Instant::now();
-                eprintln!("rpx-eval: rpx-exec {command:?} --scene {task} --seed {s}");
-                let mut c = Command::new(&exec);
-                c.arg(&command).arg("--index").arg(dir.join("index")).args(["--dataset", "synthetic", "--backend", "sim", "--scene", task, "--seed", &s.to_string()]);
-                c.args(["--width", &cfg.exec_width.to_string(), "--height", &cfg.exec_height.to_string()]);
-                let (outcome, detail) = match c.output() {
-                    Ok(out) => {
-                        let text = String::from_utf8_lossy(&out.stderr).to_string();
-                        let last = |prefix: &str| text.lines().rev().find(|l| l.starts_with(prefix)).map(str::to_string);
-                        if text.lines().any(|l| l.trim() == "outcome: success") {
-                            ("success", last("[  execute]").unwrap_or_default())
-                        } else if text.lines().any(|l| l.trim() == "outcome: failure") {
-                            ("failure", last("rpx-exec: error:").or_else(|| last("[  execute]")).unwrap_or_default())
-                        } else {
-                            ("error", last("rpx-exec: error:").unwrap_or_else(|| text.lines().last().unwrap_or("").to_string()))
-                        }
-                    }
-                    Err(e) => ("error", format!("could not start {}: {e}", exec.display())),
-                };
-                episodes.push(Episode { scene_seed: s, outcome: outcome.into(), detail: detail.trim().to_string(), seconds: te.elapsed().as_secs_f64() });
-            }
-            let ok = episodes.iter().filter(|e| e.outcome == "success").count();
-            results.execution.tasks.push(TaskExecution { task: task.clone(), command, success_rate: ok as f64 / episodes.len() as f64, episodes });
-        }
+        execute(cfg, &exec, &dir, &oracle_dir, results.oracle.is_some(), &tasks, &mut results.execution);
     }
     results.timings.exec_s = t.elapsed().as_secs_f64();
+
+    // 6. Learning in succession.
+    let t = Instant::now();
+    if index_ok && !cfg.succession_tasks.is_empty() && cfg.succession_demos > 0 {
+        results.execution.succession = Some(succession(cfg, &sim, &build_bin, &exec, &dir, &rec, &results.execution));
+    }
+    results.timings.succession_s = t.elapsed().as_secs_f64();
+
+    let all: Vec<&ConfigRun> = results.execution.configs.iter().chain(results.execution.succession.iter().flat_map(|s| s.before.iter().chain(&s.after).chain(&s.new_tasks))).collect();
+    results.execution.latency = step_latency(all.iter().copied());
+    results.memory.exec_mb = all.iter().flat_map(|c| c.tasks.iter()).flat_map(|t| &t.episodes).filter_map(|e| e.max_rss_mb).reduce(f64::max);
     results.timings.total_s = started.elapsed().as_secs_f64();
     Ok(results)
+}
+
+/// Table 1's configurations and the Z ablation.
+fn execute(cfg: &RunConfig, exec: &Path, dir: &Path, oracle_dir: &Path, oracle_ok: bool, tasks: &[String], out: &mut Execution) {
+    let size = (cfg.exec_width, cfg.exec_height);
+    let seeds: Vec<u64> = (0..cfg.episodes as u64).collect();
+    let spec = |name: &str, description: &str, imitate: &str, index: &Path, z: usize| ExecSpec { name: name.into(), description: description.into(), imitate: imitate.into(), z, index: index.to_path_buf(), dataset: "synthetic".into(), env: vec![] };
+    let main = dir.join("index");
+    let mut names = cfg.configs.clone();
+    if cfg.llm_url.is_some() && !names.iter().any(|n| n == "kat") {
+        let at = names.iter().position(|n| n == "geometric").map_or(0, |p| p + 1);
+        names.insert(at, "kat".into());
+    }
+    for name in &names {
+        let s = match name.as_str() {
+            "geometric" => spec("geometric", "R+X, geometric imitator (embedded default)", "geometric", &main, 10),
+            "replay" => spec("replay", "baseline: best-retrieved demo replayed in the live camera frame, no keypoint alignment", "replay", &main, 10),
+            "oracle" if oracle_ok => spec("oracle", "R+X geometric on the ground-truth oracle index (true hand joints in the true first camera frame)", "geometric", oracle_dir, 10),
+            "oracle" => {
+                out.skipped.push((name.clone(), "the oracle index could not be written (see the stage errors)".into()));
+                continue;
+            }
+            "kat" => match &cfg.llm_url {
+                Some(url) => {
+                    let model = cfg.llm_model.clone().unwrap_or_else(|| "(server default)".into());
+                    let mut s = spec("kat", &format!("R+X, KAT through the LLM {model} at {url}"), "kat", &main, 10);
+                    s.env.push(("RPX_LLM_URL".into(), url.clone()));
+                    if let Some(m) = &cfg.llm_model {
+                        s.env.push(("RPX_LLM_MODEL".into(), m.clone()));
+                    }
+                    s
+                }
+                None => {
+                    out.skipped.push((name.clone(), "no --llm-url given".into()));
+                    continue;
+                }
+            },
+            other => {
+                out.skipped.push((other.to_string(), "unknown configuration (known: geometric, kat, replay, oracle)".into()));
+                continue;
+            }
+        };
+        let run = run_config(exec, &s, tasks, &seeds, size);
+        if let Some(m) = run.mean {
+            out.mean_success.insert(run.spec.name.clone(), m);
+        }
+        out.distractors.push(DistractorSplit::of(&run));
+        out.configs.push(run);
+    }
+    // Success against Z, geometric imitator, seeds 0..ablation_trials.
+    let n = cfg.ablation_trials as u64;
+    if n > 0 {
+        for &z in &cfg.z_values {
+            let name = format!("geometric-z{z}");
+            let s = spec(&name, &format!("R+X geometric, Z = {z}"), "geometric", &main, z);
+            let reuse = out.config("geometric").filter(|g| z == g.spec.z && n <= cfg.episodes as u64);
+            let run = match reuse {
+                Some(g) => first_seeds(g, n, s),
+                None => run_config(exec, &s, tasks, &(0..n).collect::<Vec<_>>(), size),
+            };
+            out.z_ablation.push(ZPoint::of(z, &run));
+        }
+    }
+}
+
+/// Learning in succession: record a second batch, rebuild the index incrementally (from a copy
+/// of the first build's index and metadata) and cold, and run the old tasks again.
+fn succession(cfg: &RunConfig, sim: &Path, build_bin: &Path, exec: &Path, dir: &Path, rec: &Path, exec_out: &Execution) -> Succession {
+    let mut s = Succession { batch_tasks: cfg.succession_tasks.clone(), batch_demos_per_task: cfg.succession_demos, batch_seed: cfg.seed + 1000, ..Default::default() };
+    let sdir = dir.join("succession");
+    let _ = std::fs::remove_dir_all(&sdir);
+    if let Err(e) = std::fs::create_dir_all(sdir.join("recordings")).and_then(|_| std::fs::hard_link(rec, sdir.join("recordings/long.mcap")).or_else(|_| std::fs::copy(rec, sdir.join("recordings/long.mcap")).map(|_| ()))) {
+        s.errors.push(format!("preparing {}: {e}", sdir.display()));
+        return s;
+    }
+    if let Err(e) = write_dataset(&sdir) {
+        s.errors.push(e.to_string());
+        return s;
+    }
+    let batch = sdir.join("recordings/batch2.mcap");
+    let t = Instant::now();
+    eprintln!("rpx-eval: succession: recording {} × {} more demos (seed {})", cfg.succession_tasks.join(","), cfg.succession_demos, s.batch_seed);
+    if let Err(e) = record(sim, &cfg.succession_tasks, cfg.succession_demos, s.batch_seed, cfg, &batch) {
+        s.errors.push(e);
+        return s;
+    }
+    s.record_s = t.elapsed().as_secs_f64();
+    s.batch_frames = Truth::read(&batch).map(|t| t.frames.len()).unwrap_or(0);
+    s.clips_before = rpx_core::index::Index::open(&dir.join("index"), Some("synthetic")).map(|i| i.clips().len()).unwrap_or(0);
+    if let Err(e) = copy_index(&dir.join("index"), &sdir.join("index"), true) {
+        s.errors.push(format!("copying the index: {e}"));
+        return s;
+    }
+    eprintln!("rpx-eval: succession: incremental rebuild");
+    let t = Instant::now();
+    let inc = build(build_bin, &sdir, "index", cfg.jobs);
+    s.incremental_build_s = t.elapsed().as_secs_f64();
+    let inc_root = match &inc {
+        Ok((text, _)) => {
+            let (e, c, r) = build_summary(text);
+            (s.incremental_executed, s.incremental_cached) = (e, c);
+            r
+        }
+        Err(e) => {
+            s.errors.push(format!("incremental: {e}"));
+            None
+        }
+    };
+    eprintln!("rpx-eval: succession: cold build");
+    let t = Instant::now();
+    let cold = build(build_bin, &sdir, "cold-index", cfg.jobs);
+    s.cold_build_s = t.elapsed().as_secs_f64();
+    match &cold {
+        Ok((text, _)) => {
+            let (e, _, r) = build_summary(text);
+            s.cold_executed = e;
+            s.same_root = match (&inc_root, &r) {
+                (Some(a), Some(b)) => Some(a == b),
+                _ => None,
+            };
+        }
+        Err(e) => s.errors.push(format!("cold: {e}")),
+    }
+    s.clips_after = rpx_core::index::Index::open(&sdir.join("index"), Some("synthetic")).map(|i| i.clips().len()).unwrap_or(0);
+    if inc.is_err() || cfg.ablation_trials == 0 {
+        return s;
+    }
+    let n = cfg.ablation_trials as u64;
+    let seeds: Vec<u64> = (0..n).collect();
+    let size = (cfg.exec_width, cfg.exec_height);
+    let old = cfg.executed_tasks();
+    let spec = |name: &str, index: PathBuf| ExecSpec { name: name.into(), description: format!("R+X geometric, {name}"), imitate: "geometric".into(), z: 10, index, dataset: "synthetic".into(), env: vec![] };
+    // Before: Table 1's geometric episodes of the same seeds (the first index), else run them.
+    s.before = Some(match exec_out.config("geometric").filter(|_| n <= cfg.episodes as u64) {
+        Some(g) => first_seeds(g, n, spec("before (first batch only)", dir.join("index"))),
+        None => run_config(exec, &spec("before (first batch only)", dir.join("index")), &old, &seeds, size),
+    });
+    s.after = Some(run_config(exec, &spec("after (both batches)", sdir.join("index")), &old, &seeds, size));
+    let new: Vec<String> = cfg.succession_tasks.iter().filter(|t| !cfg.tasks.contains(t)).cloned().collect();
+    if !new.is_empty() {
+        s.new_tasks = Some(run_config(exec, &spec("new tasks (second batch)", sdir.join("index")), &new, &seeds, size));
+    }
+    s
 }

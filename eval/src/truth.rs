@@ -1,6 +1,7 @@
 //! The ground truth of one synthetic recording, gathered per frame: the true camera pose
 //! (`/groundtruth/camera_pose`, T_world_camera), the true hand joints (`/groundtruth/hands`,
-//! current camera frame) and the task segments (`/groundtruth/task`).
+//! current camera frame), the task object's pose (`/groundtruth/objects`, the first object of
+//! each message: the demo's task object) and the task segments (`/groundtruth/task`).
 //!
 //! ```no_run
 //! let truth = rpx_eval::truth::Truth::read(std::path::Path::new("long.mcap")).unwrap();
@@ -32,6 +33,8 @@ pub struct FrameTruth {
     pub camera: Isometry3<f64>,
     /// The right hand's 21 joints in this frame's camera frame (in view or not).
     pub hand: Option<[[f32; 3]; 21]>,
+    /// T_world_object of the demo's task object, when the recording has object poses.
+    pub object: Option<Isometry3<f64>>,
 }
 
 /// Everything the evaluation compares against.
@@ -49,6 +52,7 @@ impl Truth {
     pub fn read(path: &Path) -> Result<Truth, TruthError> {
         let mut cams: Vec<(u64, Isometry3<f64>)> = Vec::new();
         let mut hands: HashMap<u64, [[f32; 3]; 21]> = HashMap::new();
+        let mut objects: HashMap<u64, Isometry3<f64>> = HashMap::new();
         let mut tasks = Vec::new();
         for gt in GroundTruthReader::open(path)? {
             match gt? {
@@ -59,7 +63,11 @@ impl Truth {
                     }
                 }
                 GroundTruth::Task(t) => tasks.push(t),
-                GroundTruth::Objects(_) => {}
+                GroundTruth::Objects(o) => {
+                    if let Some(first) = o.objects.first() {
+                        objects.insert(o.timestamp_ns, iso_xyzw(first.pose.orientation, first.pose.position));
+                    }
+                }
             }
         }
         if cams.is_empty() {
@@ -67,9 +75,15 @@ impl Truth {
         }
         cams.sort_by_key(|c| c.0);
         tasks.sort_by_key(|t| t.start_ns);
-        let frames: Vec<FrameTruth> = cams.into_iter().map(|(t, camera)| FrameTruth { timestamp_ns: t, camera, hand: hands.get(&t).copied() }).collect();
+        let frames: Vec<FrameTruth> = cams.into_iter().map(|(t, camera)| FrameTruth { timestamp_ns: t, camera, hand: hands.get(&t).copied(), object: objects.get(&t).copied() }).collect();
+        Ok(Truth::from_parts(frames, tasks))
+    }
+
+    /// A truth from its frames (recording order) and task segments — for tests and for
+    /// recordings whose ground truth comes from elsewhere.
+    pub fn from_parts(frames: Vec<FrameTruth>, tasks: Vec<TaskSegment>) -> Truth {
         let by_time = frames.iter().enumerate().map(|(i, f)| (f.timestamp_ns, i)).collect();
-        Ok(Truth { frames, tasks, by_time })
+        Truth { frames, tasks, by_time }
     }
 
     /// The frame stamped exactly `t_ns`.

@@ -11,7 +11,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
-use rpx_eval::floors::{apply_overrides, check, describe, quick_defaults, Checked};
+use rpx_eval::floors::{apply_overrides, check, describe, exec_floor, quick_defaults, Checked};
 use rpx_eval::run::{run, RunConfig};
 
 #[derive(Parser)]
@@ -23,9 +23,11 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
-    /// Small run for CI: 4 tasks × 2 demos at 320×240, 15 fps; 2 sim episodes of 3 tasks.
+    /// Small run for CI: 4 tasks × 2 demos at 320×240, 15 fps; Table 1 (geometric, replay,
+    /// oracle) with 2 scene seeds per task; Z ablation and learning in succession with 1.
     Quick(RunArgs),
-    /// Larger run: 8 tasks × 3 demos at 640×480, 30 fps; 5 sim episodes of 3 tasks.
+    /// The full report (`make eval`): 8 tasks × 10 demos; Table 1 with 10 scene seeds per task;
+    /// ablations with 5.
     Full(RunArgs),
     /// Check the floors of an existing results.json (exit 1 when one fails).
     Check {
@@ -34,6 +36,9 @@ enum Cmd {
         /// Override a floor: NAME=VALUE (e.g. clip_f1=0.95); repeatable.
         #[arg(long = "floor")]
         floors: Vec<String>,
+        /// Also require the geometric imitator's mean success over tasks to reach this.
+        #[arg(long)]
+        exec_floor: Option<f64>,
     },
 }
 
@@ -55,9 +60,42 @@ struct RunArgs {
     height: Option<u32>,
     #[arg(long)]
     fps: Option<u32>,
-    /// Sim episodes per executed task (0: none).
-    #[arg(long)]
+    /// Table 1 trials: scene seeds 0..N per executed task (0: no execution).
+    #[arg(long, alias = "trials")]
     episodes: Option<usize>,
+    /// Comma-separated tasks to execute (default: every recorded task).
+    #[arg(long, value_delimiter = ',')]
+    exec_tasks: Vec<String>,
+    /// Comma-separated Table 1 configurations: geometric, replay, oracle (kat joins with --llm-url).
+    #[arg(long, value_delimiter = ',')]
+    configs: Vec<String>,
+    /// Comma-separated Z values of the retrieval ablation (default 1,5,10,20).
+    #[arg(long, value_delimiter = ',')]
+    z_values: Vec<usize>,
+    /// Scene seeds per task of the Z ablation and learning in succession (0: skip both).
+    #[arg(long)]
+    ablation_trials: Option<usize>,
+    /// Tasks of the second batch for learning in succession ("none" skips it).
+    #[arg(long, value_delimiter = ',')]
+    succession_tasks: Vec<String>,
+    #[arg(long)]
+    succession_demos: Option<usize>,
+    /// Size of the live frame rendered for rpx-exec.
+    #[arg(long)]
+    exec_width: Option<u32>,
+    #[arg(long)]
+    exec_height: Option<u32>,
+    /// An OpenAI-compatible LLM server: adds the KAT configuration (rpx-exec --imitate kat with
+    /// RPX_LLM_URL / RPX_LLM_MODEL set).
+    #[arg(long)]
+    llm_url: Option<String>,
+    /// The LLM's model name (named in the report).
+    #[arg(long, requires = "llm_url")]
+    llm_model: Option<String>,
+    /// Also require the geometric imitator's mean success over tasks to reach this (off by
+    /// default until the executor reaches it).
+    #[arg(long)]
+    exec_floor: Option<f64>,
     /// Keep the recording and index in this directory (default: a temporary one, removed).
     #[arg(long)]
     work: Option<PathBuf>,
@@ -85,7 +123,35 @@ fn run_mode(mut cfg: RunConfig, a: RunArgs) -> Result<bool> {
     cfg.height = a.height.unwrap_or(cfg.height);
     cfg.fps = a.fps.unwrap_or(cfg.fps);
     cfg.episodes = a.episodes.unwrap_or(cfg.episodes);
+    if !a.exec_tasks.is_empty() {
+        cfg.exec_tasks = a.exec_tasks.clone();
+    } else if !a.tasks.is_empty() {
+        cfg.exec_tasks = cfg.tasks.clone();
+    }
+    if !a.configs.is_empty() {
+        cfg.configs = a.configs.clone();
+    }
+    if !a.z_values.is_empty() {
+        cfg.z_values = a.z_values.clone();
+    }
+    cfg.ablation_trials = a.ablation_trials.unwrap_or(cfg.ablation_trials);
+    if a.succession_tasks.iter().any(|t| t == "none") {
+        cfg.succession_tasks.clear();
+    } else if !a.succession_tasks.is_empty() {
+        cfg.succession_tasks = a.succession_tasks.clone();
+    }
+    cfg.succession_demos = a.succession_demos.unwrap_or(cfg.succession_demos);
+    cfg.exec_width = a.exec_width.unwrap_or(cfg.exec_width);
+    cfg.exec_height = a.exec_height.unwrap_or(cfg.exec_height);
+    cfg.llm_url = a.llm_url.clone();
+    cfg.llm_model = a.llm_model.clone();
+    for t in cfg.tasks.iter().chain(&cfg.exec_tasks).chain(&cfg.succession_tasks) {
+        rpx_sim::tasks::TaskKind::parse(t).map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
     let mut floors = quick_defaults();
+    if let Some(x) = a.exec_floor {
+        floors.push(exec_floor(x));
+    }
     apply_overrides(&mut floors, &a.floors)?;
     if let Some(w) = &a.work {
         std::fs::create_dir_all(w).with_context(|| format!("creating --work {}", w.display()))?;
@@ -115,10 +181,13 @@ fn main() -> ExitCode {
     let outcome = match cli.cmd {
         Cmd::Quick(a) => run_mode(RunConfig::quick(a.seed), a),
         Cmd::Full(a) => run_mode(RunConfig::full(a.seed), a),
-        Cmd::Check { results, floors: overrides } => (|| {
+        Cmd::Check { results, floors: overrides, exec_floor: ef } => (|| {
             let text = std::fs::read_to_string(&results).with_context(|| format!("reading {}", results.display()))?;
             let value: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{} is not JSON", results.display()))?;
             let mut floors = quick_defaults();
+            if let Some(x) = ef {
+                floors.push(exec_floor(x));
+            }
             apply_overrides(&mut floors, &overrides)?;
             Ok(print_floors(&check(&value, &floors)))
         })(),

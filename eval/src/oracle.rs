@@ -1,0 +1,269 @@
+//! The ground-truth oracle index: a copy of a built index whose per-clip hand trajectories M
+//! (`hand3d`) and camera trajectories (`stabilise`) are replaced by the recording's ground truth
+//! — the true hand joints expressed in the true first camera frame of each clip. Retrieval,
+//! captions and first-frame descriptors stay as built, so executing from it measures what the
+//! perception stages (hand tracking, stabilisation) cost the executor.
+//!
+//! The copy stays a valid content-addressed index: existing objects are hard-linked (they are
+//! immutable), the new documents are written under their BLAKE3, the clip table and root
+//! manifest are rewritten to name them, and the dataset's ref points at the new root. The
+//! source index is not touched.
+//!
+//! ```no_run
+//! use rpx_eval::{oracle::write_oracle_index, truth::Truth};
+//! let truth = Truth::read(std::path::Path::new("recordings/long.mcap")).unwrap();
+//! let s = write_oracle_index(std::path::Path::new("index"), std::path::Path::new("index-oracle"), "synthetic", &truth).unwrap();
+//! println!("{} trajectories replaced, root {}", s.trajectories, s.root);
+//! ```
+use std::path::{Path, PathBuf};
+
+use rpx_core::index::manifest::{ClipTable, RootManifest};
+use rpx_core::index::object::ObjectId;
+use rpx_core::index::skill::{CameraTrajectoryDoc, HandTrajectoryDoc};
+use rpx_core::index::{ref_path, Index, IndexError};
+use serde::{Deserialize, Serialize};
+
+use crate::truth::{hand_in_first, relative, FrameTruth, Truth};
+
+/// Why the oracle index could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum OracleError {
+    #[error(transparent)]
+    Index(#[from] IndexError),
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{dst} already exists; the oracle index is written into a new directory")]
+    Exists { dst: PathBuf },
+    #[error("clip {clip}: {msg}")]
+    Clip { clip: String, msg: String },
+}
+
+/// What the rewrite did.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct OracleSummary {
+    /// Clips whose hand trajectory now comes from the ground truth.
+    pub trajectories: usize,
+    /// Clips whose camera trajectory now comes from the ground truth.
+    pub camera_trajectories: usize,
+    /// Frames without a true hand pose, filled from the nearest frame that has one.
+    pub filled_frames: usize,
+    /// The new root manifest (hex).
+    pub root: String,
+}
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> OracleError + '_ {
+    move |source| OracleError::Io { path: path.to_path_buf(), source }
+}
+
+/// Copy the index directory `src` to `dst` (which must not exist): files under `objects/` are
+/// hard-linked (copied where linking fails, e.g. across file systems), everything else copied;
+/// `meta.redb` (the compiler's metadata store) only when `with_meta`.
+pub fn copy_index(src: &Path, dst: &Path, with_meta: bool) -> Result<(), OracleError> {
+    if dst.exists() {
+        return Err(OracleError::Exists { dst: dst.to_path_buf() });
+    }
+    fn walk(src: &Path, dst: &Path, link: bool, top: bool, with_meta: bool) -> Result<(), OracleError> {
+        std::fs::create_dir_all(dst).map_err(io(dst))?;
+        for entry in std::fs::read_dir(src).map_err(io(src))? {
+            let entry = entry.map_err(io(src))?;
+            let name = entry.file_name();
+            let (from, to) = (entry.path(), dst.join(&name));
+            let kind = entry.file_type().map_err(io(&from))?;
+            if top && name == "meta.redb" && !with_meta {
+                continue;
+            }
+            if kind.is_dir() {
+                walk(&from, &to, link || (top && name == "objects"), false, with_meta)?;
+            } else if link && std::fs::hard_link(&from, &to).is_ok() {
+            } else {
+                std::fs::copy(&from, &to).map_err(io(&from))?;
+            }
+        }
+        Ok(())
+    }
+    walk(src, dst, false, true, with_meta)
+}
+
+/// Write `bytes` as a content-addressed object of the index at `dir` (temporary name, then
+/// rename, so a reader never sees half an object); its id.
+pub fn put_object(dir: &Path, bytes: &[u8]) -> Result<ObjectId, OracleError> {
+    let id = ObjectId::of(bytes);
+    let path = id.path_in(dir);
+    if path.exists() {
+        return Ok(id);
+    }
+    let parent = path.parent().unwrap_or(dir);
+    std::fs::create_dir_all(parent).map_err(io(parent))?;
+    let tmp = parent.join(format!(".tmp-{}", std::process::id()));
+    std::fs::write(&tmp, bytes).map_err(io(&tmp))?;
+    std::fs::rename(&tmp, &path).map_err(io(&path))?;
+    Ok(id)
+}
+
+/// The true joints of `frames` in the camera frame of `first`, filling a frame without a true
+/// hand from the nearest one that has one; `(joints, filled)`, or None when no frame has a hand.
+fn true_joints(first: &FrameTruth, frames: &[&FrameTruth]) -> Option<(Vec<[[f32; 3]; 21]>, usize)> {
+    let per: Vec<Option<[[f32; 3]; 21]>> = frames.iter().map(|f| hand_in_first(first, f).map(|j| j.map(|p| [p.x as f32, p.y as f32, p.z as f32]))).collect();
+    let have: Vec<usize> = (0..per.len()).filter(|&i| per[i].is_some()).collect();
+    if have.is_empty() {
+        return None;
+    }
+    let mut filled = 0;
+    let joints = (0..per.len())
+        .map(|i| match per[i] {
+            Some(j) => j,
+            None => {
+                filled += 1;
+                let near = have.iter().copied().min_by_key(|&h| h.abs_diff(i)).unwrap_or(have[0]);
+                per[near].unwrap_or([[0.0; 3]; 21])
+            }
+        })
+        .collect();
+    Some((joints, filled))
+}
+
+/// Write the oracle copy of dataset `dataset` of the index at `src` into `dst`, using `truth`
+/// (the ground truth of the recording the index was built from).
+pub fn write_oracle_index(src: &Path, dst: &Path, dataset: &str, truth: &Truth) -> Result<OracleSummary, OracleError> {
+    let index = Index::open(src, Some(dataset))?;
+    copy_index(src, dst, false)?;
+    let mut root: RootManifest = index.root().clone();
+    let mut table = ClipTable { format: rpx_core::index::manifest::FORMAT, clips: index.clips().to_vec() };
+    let mut summary = OracleSummary::default();
+    for clip in &mut table.clips {
+        let name = format!("{}#{}", clip.recording, clip.index);
+        let cerr = |msg: String| OracleError::Clip { clip: name.clone(), msg };
+        let tree = root.recordings.iter_mut().find(|r| r.name == clip.recording);
+        if let Some(old) = clip.trajectory {
+            let doc = HandTrajectoryDoc::from_bytes(&index.object(&old)?, &old.to_string())?;
+            let frames: Vec<&FrameTruth> = doc.timestamps_ns.iter().map(|t| truth.frame_at(*t).ok_or_else(|| cerr(format!("hand trajectory timestamp {t} ns is no frame of the ground truth (another recording?)")))).collect::<Result<_, _>>()?;
+            let Some(first) = frames.first() else { continue };
+            let Some((joints, filled)) = true_joints(first, &frames) else { continue };
+            let n = joints.len();
+            let new = HandTrajectoryDoc { joints, measured: vec![true; n], residual_m: vec![0.0; n], ..doc };
+            let id = put_object(dst, &new.to_bytes())?;
+            summary.trajectories += 1;
+            summary.filled_frames += filled;
+            clip.trajectory = Some(id);
+            if let Some(tree) = tree {
+                for inst in tree.stages.get_mut("hand3d").into_iter().flatten().filter(|i| i.clip == Some(clip.index)) {
+                    if inst.outputs.first() == Some(&old) {
+                        inst.outputs[0] = id;
+                    }
+                }
+            }
+        }
+        // The camera trajectory (the stabilise stage's output), for the record: the executor
+        // reads only M, but the oracle index should not carry an estimate it claims is true.
+        let Some(tree) = root.recordings.iter_mut().find(|r| r.name == clip.recording) else { continue };
+        for inst in tree.stages.get_mut("stabilise").into_iter().flatten().filter(|i| i.clip == Some(clip.index)) {
+            let Some(old) = inst.outputs.first().copied() else { continue };
+            let doc = CameraTrajectoryDoc::from_bytes(&index.object(&old)?, &old.to_string())?;
+            let frames: Vec<&FrameTruth> = doc.timestamps_ns.iter().map(|t| truth.frame_at(*t).ok_or_else(|| cerr(format!("camera trajectory timestamp {t} ns is no frame of the ground truth")))).collect::<Result<_, _>>()?;
+            let Some(first) = frames.first() else { continue };
+            let poses: Vec<_> = frames.iter().map(|f| relative(first, f)).collect();
+            let new = CameraTrajectoryDoc {
+                rotation_wxyz: poses.iter().map(|p| [p.rotation.w, p.rotation.i, p.rotation.j, p.rotation.k]).collect(),
+                translation_m: poses.iter().map(|p| p.translation.vector.into()).collect(),
+                ..doc
+            };
+            inst.outputs[0] = put_object(dst, &new.to_bytes())?;
+            summary.camera_trajectories += 1;
+        }
+    }
+    root.clips = Some(put_object(dst, &table.to_bytes())?);
+    root.pipeline = format!("{} (oracle: hand3d and stabilise replaced by ground truth)", root.pipeline);
+    let root_id = put_object(dst, &root.to_bytes())?;
+    let refp = ref_path(dst, dataset);
+    let tmp = refp.with_file_name(format!(".{dataset}.tmp"));
+    std::fs::write(&tmp, root_id.to_string()).map_err(io(&tmp))?;
+    std::fs::rename(&tmp, &refp).map_err(io(&refp))?;
+    summary.root = root_id.to_string();
+    Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
+    use rpx_core::index::manifest::{ClipRecord, InstanceRef, RecordingTree, FORMAT};
+    use std::collections::BTreeMap;
+
+    /// A one-clip index (recording "rec.mcap", dataset "d") whose hand trajectory is the truth
+    /// plus 3 cm, and whose camera trajectory is the identity; and the matching truth.
+    fn fixture(dir: &Path) -> (Truth, ObjectId) {
+        let frames: Vec<FrameTruth> = (0..4)
+            .map(|i| {
+                let cam = Isometry3::from_parts(Translation3::new(0.02 * i as f64, 0.0, 1.0), UnitQuaternion::from_euler_angles(0.0, 0.05 * i as f64, 0.0));
+                let hand = std::array::from_fn(|j| [0.01 * j as f32, -0.1 + 0.01 * i as f32, 0.6]);
+                FrameTruth { timestamp_ns: 1_000 + i * 66_000_000, camera: cam, hand: (i != 2).then_some(hand), object: None }
+            })
+            .collect();
+        let ts: Vec<u64> = frames.iter().map(|f| f.timestamp_ns).collect();
+        let truth = Truth::from_parts(frames, vec![]);
+        let clip_id = put_object(dir, b"clip").unwrap();
+        let est = HandTrajectoryDoc { format: 1, clip: clip_id, handedness: "right".into(), frames: vec![0, 1, 2, 3], timestamps_ns: ts.clone(), joints: vec![[[0.03, 0.0, 0.6]; 21]; 4], measured: vec![true, true, false, true], residual_m: vec![0.004; 4] };
+        let traj = put_object(dir, &est.to_bytes()).unwrap();
+        let cam = CameraTrajectoryDoc { format: 1, clip: clip_id, frames: vec![0, 1, 2, 3], timestamps_ns: ts, rotation_wxyz: vec![[1.0, 0.0, 0.0, 0.0]; 4], translation_m: vec![[0.0; 3]; 4], tracked: vec![100; 4], inliers: vec![90; 4] };
+        let cam = put_object(dir, &cam.to_bytes()).unwrap();
+        let clip = ClipRecord { id: clip_id, recording: "rec.mcap".into(), index: 0, start_ns: 1_000, end_ns: 1_000 + 3 * 66_000_000, first_frame: 0, last_frame: 3, caption: Some("grasp".into()), primitive: Some("grasp".into()), trajectory: Some(traj), descriptors: None };
+        let table = put_object(dir, &ClipTable { format: FORMAT, clips: vec![clip] }.to_bytes()).unwrap();
+        let mut stages = BTreeMap::new();
+        stages.insert("hand3d".to_string(), vec![InstanceRef { key: ObjectId::of(b"k1"), clip: Some(0), outputs: vec![traj] }]);
+        stages.insert("stabilise".to_string(), vec![InstanceRef { key: ObjectId::of(b"k2"), clip: Some(0), outputs: vec![cam] }]);
+        let root = RootManifest { format: FORMAT, dataset: "d".into(), pipeline: "p".into(), complete: true, recordings: vec![RecordingTree { name: "rec.mcap".into(), source: ObjectId::of(b"rec"), stages }], clips: Some(table), arrays: BTreeMap::new() };
+        let root = put_object(dir, &root.to_bytes()).unwrap();
+        std::fs::create_dir_all(dir.join("refs")).unwrap();
+        std::fs::write(ref_path(dir, "d"), root.to_string()).unwrap();
+        std::fs::write(dir.join("meta.redb"), b"not copied").unwrap();
+        (truth, traj)
+    }
+
+    #[test]
+    fn oracle_index_carries_the_true_hand_in_the_true_first_frame() {
+        let tmp = tempfile::tempdir().unwrap();
+        let (src, dst) = (tmp.path().join("index"), tmp.path().join("oracle"));
+        let (truth, old_traj) = fixture(&src);
+        let s = write_oracle_index(&src, &dst, "d", &truth).unwrap();
+        assert_eq!((s.trajectories, s.camera_trajectories, s.filled_frames), (1, 1, 1));
+
+        let oracle = Index::open(&dst, Some("d")).unwrap();
+        assert_eq!(oracle.root_id().to_string(), s.root);
+        assert!(oracle.root().pipeline.contains("oracle"));
+        let clip = &oracle.clips()[0];
+        assert_ne!(clip.trajectory, Some(old_traj));
+        let doc = oracle.trajectory(clip).unwrap().unwrap();
+        assert_eq!(doc.measured, vec![true; 4]);
+        for (i, joints) in doc.joints.iter().enumerate() {
+            // Frame 2 has no true hand: filled from a neighbour (frame 1 or 3).
+            let f = if i == 2 { 1 } else { i };
+            let want = hand_in_first(&truth.frames[0], &truth.frames[f]).unwrap();
+            for (p, g) in joints.iter().zip(&want) {
+                assert!((Point3::new(p[0] as f64, p[1] as f64, p[2] as f64) - g).norm() < 1e-5, "frame {i}");
+            }
+        }
+        // Frame 3's true hand, in the first camera: the camera moved 6 cm, so it is not the raw joint.
+        assert!((doc.joints[3][0][0] - 0.0).abs() > 0.01);
+        // The root's hand3d instance names the new document; the copy verifies object by object.
+        let tree = &oracle.root().recordings[0];
+        assert_eq!(tree.stages["hand3d"][0].outputs[0], clip.trajectory.unwrap());
+        let cam = CameraTrajectoryDoc::from_bytes(&oracle.object(&tree.stages["stabilise"][0].outputs[0]).unwrap(), "cam").unwrap();
+        assert!((cam.translation_m[3][0] - 0.06).abs() < 1e-9, "{:?}", cam.translation_m);
+        assert!(!dst.join("meta.redb").exists());
+        // The source is untouched.
+        let before = Index::open(&src, Some("d")).unwrap();
+        assert_eq!(before.clips()[0].trajectory, Some(old_traj));
+        // Writing over an existing directory is refused.
+        assert!(matches!(write_oracle_index(&src, &dst, "d", &truth), Err(OracleError::Exists { .. })));
+    }
+
+    #[test]
+    fn a_clip_outside_the_truth_is_named() {
+        let tmp = tempfile::tempdir().unwrap();
+        let src = tmp.path().join("index");
+        let (truth, _) = fixture(&src);
+        let other = Truth::from_parts(truth.frames[..1].to_vec(), vec![]);
+        let e = write_oracle_index(&src, &tmp.path().join("o"), "d", &other).unwrap_err();
+        assert!(e.to_string().contains("rec.mcap#0") && e.to_string().contains("no frame of the ground truth"), "{e}");
+    }
+}
