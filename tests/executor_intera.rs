@@ -26,7 +26,8 @@ use std::time::{Duration, Instant};
 
 use rpx_executor::sim_demos::DemoClip;
 use rpx_robot::intera::ros::roslibrust::ros1::NodeHandle;
-use rpx_robot::intera::ros::JointCommand;
+use rpx_robot::intera::ros::{InteraArm, InteraConfig, JointCommand};
+use rpx_sim::robot::{ARM_JOINTS, READY_QPOS};
 use rpx_sim::tasks::TaskKind;
 
 /// The live scene (the sim backend's e2e test grasps this one too).
@@ -172,6 +173,22 @@ fn the_ros_path_grasps_the_can_with_commands_at_100_hz() {
     let (dir, obs) = fixture();
     let master = Master::start();
     let node = SimNode::start(&master.uri, dir, "ok");
+    {
+        // What the node publishes, read back over TCPROS: joint states by name (head_pan first,
+        // as on the Sawyer) at the scene's start pose, and the endpoint state.
+        let cfg = InteraConfig { master_uri: master.uri.clone(), node_name: "/test_probe".into(), state_timeout: Duration::from_secs(2), ..Default::default() };
+        let mut probe = InteraArm::connect(cfg).expect("probe registers");
+        let names: Vec<String> = ARM_JOINTS.iter().map(|s| s.to_string()).collect();
+        let q = probe.joint_positions(&names).expect("joint states");
+        for (i, (a, b)) in q.iter().zip(READY_QPOS).enumerate() {
+            assert!((a - b).abs() < 0.02, "right_j{i} at {a}, ready pose {b}");
+        }
+        let e = probe.endpoint_state(Duration::from_secs(2)).expect("endpoint state");
+        let o = &e.pose.orientation;
+        let p = &e.pose.position;
+        assert!(e.valid && ((o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w).sqrt() - 1.0).abs() < 1e-6, "{e:?}");
+        assert!((p.x * p.x + p.y * p.y + p.z * p.z).sqrt() < 1.3 && p.x.abs() + p.y.abs() > 0.1, "right_hand at {p:?}");
+    }
     let out = rpx_exec(dir, obs, &master.uri, &node.gripper).output().expect("run rpx-exec");
     let err = String::from_utf8_lossy(&out.stderr);
     eprintln!("{err}");
