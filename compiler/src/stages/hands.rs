@@ -59,6 +59,10 @@ pub struct HandLandmarksDoc {
     pub frames: Vec<Vec<FrameHand>>,
     /// Frames on which the palm detector ran (the rest were tracked).
     pub detections_run: u64,
+    /// Width and height of the images the landmarks are in (pixels), so later stages can tell
+    /// whether a landmark is in view; `None` in documents written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub image_size: Option<[u32; 2]>,
 }
 
 /// The `hands` stage's primary output: the `frame_signals` columns (what `clips` reads) and the
@@ -109,7 +113,8 @@ impl Stage for Hands {
     }
     fn version(&self) -> u32 {
         // 2: the primary output names the landmarks object; device source.
-        2
+        // 3: the landmarks document records the image size (for the clips' hand-entry extension).
+        3
     }
     fn doc(&self) -> &'static str {
         "detect hands and their 21 joints in every frame (MediaPipe palm detector + landmarks, tract)"
@@ -153,9 +158,13 @@ impl Stage for Hands {
         let n = idx.frames as usize;
         let (mut count, mut best, mut ts) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
         let mut frames = Vec::with_capacity(n);
+        let mut image_size = None;
         for (i, f) in rec.frames().map_err(fail)?.enumerate() {
             let f = f.map_err(fail)?;
             ts.push(f.timestamp_ns);
+            if image_size.is_none() {
+                image_size = Some([f.color.width, f.color.height]);
+            }
             if i as i64 % stride != 0 {
                 count.push(count.last().copied().unwrap_or(0.0));
                 best.push(best.last().copied().unwrap_or(0.0));
@@ -180,7 +189,7 @@ impl Stage for Hands {
         }
         idx.check_same_frames(&ctx.recording.name, &ts)?;
         let detections_run = tracker.stats().detections;
-        write_outputs(ctx, HandLandmarksDoc { timestamps_ns: ts, frames, detections_run }, count, best)
+        write_outputs(ctx, HandLandmarksDoc { timestamps_ns: ts, frames, detections_run, image_size }, count, best)
     }
 }
 
@@ -214,7 +223,7 @@ fn device_hands(ctx: &mut StageContext<'_>, idx: &FrameIndex) -> Result<ObjectId
     let frames: Vec<Vec<FrameHand>> = idx.timestamps_ns.iter().map(|&t| nearest_sample(&samples, t, tol).map(|s| s.hands.iter().filter_map(|h| device_hand(h, &k)).collect()).unwrap_or_default()).collect();
     let count = frames.iter().map(|f| f.len() as f64).collect();
     let best = frames.iter().map(|f| f.iter().map(|h| h.confidence as f64).fold(0.0, f64::max)).collect();
-    write_outputs(ctx, HandLandmarksDoc { timestamps_ns: idx.timestamps_ns.clone(), frames, detections_run: 0 }, count, best)
+    write_outputs(ctx, HandLandmarksDoc { timestamps_ns: idx.timestamps_ns.clone(), frames, detections_run: 0, image_size: Some([k.width, k.height]) }, count, best)
 }
 
 fn nearest_sample(samples: &[HandsSample], t: u64, tol: u64) -> Option<&HandsSample> {

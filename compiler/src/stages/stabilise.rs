@@ -32,6 +32,7 @@
 //! assert!(first.tracked > 10 && second.inliers == second.tracked);
 //! assert!(second.pose.translation.vector.norm() < 1e-6);
 //! ```
+pub mod icp;
 pub mod lk;
 pub mod mask;
 
@@ -40,6 +41,7 @@ use rpx_core::camera::CameraIntrinsics;
 use rpx_core::geometry::{kabsch, ransac, ransac_rigid, Plane, PlaneEstimator, Pose, RansacParams};
 use rpx_core::index::skill::{CameraTrajectoryDoc, SKILL_FORMAT};
 
+use self::icp::{align, DepthFrame, IcpParams};
 use self::lk::{good_features, track_forward_backward, GrayImage, LkParams, Pyramid};
 use self::mask::{erode, static_mask, HandMask};
 use super::clips::ClipSpan;
@@ -63,6 +65,13 @@ static PARAMS: &[ParamSpec] = &[
     ParamSpec { name: "min_depth_m", kind: ParamKind::Float, default: "0.1", doc: "depth below this is invalid" },
     ParamSpec { name: "max_depth_m", kind: ParamKind::Float, default: "5.0", doc: "depth above this is invalid" },
     ParamSpec { name: "planes", kind: ParamKind::Int, default: "2", doc: "seed first on this many dominant depth planes (table, wall); 0: anywhere in the static mask" },
+    ParamSpec { name: "icp", kind: ParamKind::Bool, default: "true", doc: "refine every pose by point-to-plane ICP of the static depth against the clip's first frame (or the latest ICP keyframe)" },
+    ParamSpec { name: "icp_points", kind: ParamKind::Int, default: "20000", doc: "ICP: about this many depth points per frame (a pixel stride is chosen from the image size)" },
+    ParamSpec { name: "icp_iterations", kind: ParamKind::Int, default: "20", doc: "ICP: Gauss–Newton iterations at most" },
+    ParamSpec { name: "icp_max_dist_m", kind: ParamKind::Float, default: "0.1", doc: "ICP: association gate of the first iteration (must exceed the image-based estimate's error)" },
+    ParamSpec { name: "icp_min_dist_m", kind: ParamKind::Float, default: "0.01", doc: "ICP: the gate halves every iteration down to this" },
+    ParamSpec { name: "icp_min_overlap", kind: ParamKind::Float, default: "0.2", doc: "ICP: a fit explaining less of the frame than this is not used (the image-based pose stays)" },
+    ParamSpec { name: "icp_keyframe_overlap", kind: ParamKind::Float, default: "0.5", doc: "ICP: below this overlap with the reference, the frame becomes the new ICP reference" },
 ];
 
 /// Settings of [`Stabiliser`].
@@ -82,11 +91,35 @@ pub struct StabiliseParams {
     pub planes: usize,
     /// Seeds stay this many pixels inside the static mask (off depth silhouettes).
     pub edge_margin_px: usize,
+    /// Point-to-plane ICP refinement ([`icp`]); `None`: the image-based estimate alone.
+    pub icp: Option<IcpParams>,
+    /// ICP target points per frame (sets [`IcpParams::stride`] from the image size).
+    pub icp_points: usize,
+    /// An ICP fit with less overlap than this is not used.
+    pub icp_min_overlap: f64,
+    /// Below this overlap with its reference, a frame becomes the ICP reference.
+    pub icp_keyframe_overlap: f64,
 }
 
 impl Default for StabiliseParams {
     fn default() -> Self {
-        StabiliseParams { points: 400, ransac_iterations: 500, inlier_m: 0.02, lk: LkParams::default(), hand_margin_px: 15.0, keyframe_fraction: 0.5, min_depth_m: 0.1, max_depth_m: 5.0, min_points: 8, planes: 2, edge_margin_px: 2 }
+        StabiliseParams {
+            points: 400,
+            ransac_iterations: 500,
+            inlier_m: 0.02,
+            lk: LkParams::default(),
+            hand_margin_px: 15.0,
+            keyframe_fraction: 0.5,
+            min_depth_m: 0.1,
+            max_depth_m: 5.0,
+            min_points: 8,
+            planes: 2,
+            edge_margin_px: 2,
+            icp: Some(IcpParams::default()),
+            icp_points: 20000,
+            icp_min_overlap: 0.2,
+            icp_keyframe_overlap: 0.5,
+        }
     }
 }
 
@@ -99,6 +132,10 @@ pub struct FramePose {
     pub inliers: u32,
     /// The fit failed and the previous pose was kept.
     pub held: bool,
+    /// The pose came from the ICP refinement (else from the tracked points alone).
+    pub refined: bool,
+    /// ICP inlier depth points (0 without a refinement).
+    pub icp_inliers: u32,
 }
 
 struct Track {
@@ -115,6 +152,8 @@ pub struct Stabiliser {
     seeded: usize,
     key_pose: Pose,
     last_pose: Pose,
+    /// ICP reference: a frame's static depth and its pose in the first frame.
+    reference: Option<(DepthFrame, Pose)>,
     frame: u64,
 }
 
@@ -189,7 +228,7 @@ fn lift(k: &CameraIntrinsics, u: f32, v: f32, z: f32) -> Point3<f64> {
 
 impl Stabiliser {
     pub fn new(params: StabiliseParams) -> Self {
-        Stabiliser { params, prev: None, tracks: vec![], seeded: 0, key_pose: Pose::identity(), last_pose: Pose::identity(), frame: 0 }
+        Stabiliser { params, prev: None, tracks: vec![], seeded: 0, key_pose: Pose::identity(), last_pose: Pose::identity(), reference: None, frame: 0 }
     }
 
     /// The next frame: grey image, depth in metres (0 = none), intrinsics, and each hand's 2D
@@ -199,14 +238,21 @@ impl Stabiliser {
         let (w, h) = (gray.width, gray.height);
         let pyr = Pyramid::new(gray, p.lk.levels);
         let hand = HandMask::new(hands, p.hand_margin_px).rasterise(w, h);
+        // The frame's static depth for ICP (the same mask the seeds come from, uneroded: the
+        // normals already keep off silhouettes).
+        let depth_frame = p.icp.as_ref().map(|ip| {
+            let ip = IcpParams { stride: icp_stride(w, h, p.icp_points), ..ip.clone() };
+            DepthFrame::new(depth_m, k, &static_mask(depth_m, w, h, p.min_depth_m, p.max_depth_m, 0.03, &hand), &ip)
+        });
         let seed_frame = self.frame;
         self.frame += 1;
         let Some(prev) = self.prev.take() else {
             self.tracks.clear();
             self.reseed(&pyr, depth_m, k, &hand);
             self.prev = Some(pyr);
+            self.reference = depth_frame.map(|d| (d, Pose::identity()));
             let n = self.tracks.len() as u32;
-            return FramePose { pose: Pose::identity(), tracked: n, inliers: n, held: false };
+            return FramePose { pose: Pose::identity(), tracked: n, inliers: n, held: false, refined: false, icp_inliers: 0 };
         };
         let pts: Vec<[f32; 2]> = self.tracks.iter().map(|t| t.px).collect();
         let moved = track_forward_backward(&prev, &pyr, &pts, &p.lk);
@@ -224,9 +270,19 @@ impl Stabiliser {
         }
         let tracked = cur.len() as u32;
         let fit = self.fit(&cur, seed_frame);
+        // The image-based estimate, or the last pose when the points failed: along directions
+        // the depth leaves free (a lone plane) ICP keeps the guess, and a constant-velocity
+        // guess would carry the camera off there frame after frame.
+        let guess = match &fit {
+            Some((t_key_cur, _)) => self.key_pose * t_key_cur,
+            None => self.last_pose,
+        };
+        let keyframe_fraction = p.keyframe_fraction;
+        let refined = self.refine(depth_frame, &guess);
+        let icp_inliers = refined.as_ref().map_or(0, |r| r.1);
         let result = match fit {
             Some((t_key_cur, inlier_mask)) => {
-                let pose = self.key_pose * t_key_cur;
+                let pose = refined.as_ref().map_or(self.key_pose * t_key_cur, |r| r.0);
                 let mut kept = Vec::with_capacity(cur.len());
                 for (&(i, q, pc), &inl) in cur.iter().zip(&inlier_mask) {
                     if inl {
@@ -234,7 +290,7 @@ impl Stabiliser {
                     }
                 }
                 let inliers = kept.len();
-                if (inliers as f64) < p.keyframe_fraction * self.seeded as f64 {
+                if (inliers as f64) < keyframe_fraction * self.seeded as f64 {
                     // New keyframe: surviving points re-anchored in this frame, the rest re-seeded.
                     self.key_pose = pose;
                     self.tracks = kept.into_iter().map(|(t, pc)| Track { px: t.px, anchor: pc }).collect();
@@ -242,18 +298,43 @@ impl Stabiliser {
                 } else {
                     self.tracks = kept.into_iter().map(|(t, _)| t).collect();
                 }
-                self.last_pose = pose;
-                FramePose { pose, tracked, inliers: inliers as u32, held: false }
+                FramePose { pose, tracked, inliers: inliers as u32, held: false, refined: refined.is_some(), icp_inliers }
             }
             None => {
-                self.key_pose = self.last_pose;
+                // No point consensus: the depth alone may still place the frame; the points are
+                // re-seeded here either way.
+                let pose = refined.as_ref().map_or(self.last_pose, |r| r.0);
+                self.key_pose = pose;
                 self.tracks.clear();
                 self.reseed(&pyr, depth_m, k, &hand);
-                FramePose { pose: self.last_pose, tracked, inliers: 0, held: true }
+                FramePose { pose, tracked, inliers: 0, held: refined.is_none(), refined: refined.is_some(), icp_inliers }
             }
         };
+        self.last_pose = result.pose;
         self.prev = Some(pyr);
         result
+    }
+
+    /// ICP of this frame's static depth against the reference from `guess` (pose in the first
+    /// frame): the refined pose and its inlier count, or `None` when there is no depth, the fit
+    /// fails or explains too little of the frame. A frame that overlaps its reference by less
+    /// than `icp_keyframe_overlap` becomes the reference.
+    fn refine(&mut self, current: Option<DepthFrame>, guess: &Pose) -> Option<(Pose, u32)> {
+        let p = &self.params;
+        let ip = p.icp.as_ref()?;
+        let current = current?;
+        let (w, h) = (current.width, current.height);
+        let ip = IcpParams { stride: icp_stride(w, h, p.icp_points), ..ip.clone() };
+        let Some((reference, ref_pose)) = &self.reference else {
+            self.reference = Some((current, *guess));
+            return None;
+        };
+        let fit = align(reference, &current, &(ref_pose.inverse() * guess), &ip).ok().filter(|f| f.overlap() >= p.icp_min_overlap)?;
+        let pose = ref_pose * fit.pose;
+        if fit.overlap() < p.icp_keyframe_overlap {
+            self.reference = Some((current, pose));
+        }
+        Some((pose, fit.inliers as u32))
     }
 
     /// `T_key_cur` (p_key = T · p_cur) and which correspondences are inliers.
@@ -327,10 +408,12 @@ impl Stage for Stabilise {
     fn version(&self) -> u32 {
         // 2: seeds on the dominant depth planes first (`planes`).
         // 3: the arm is masked along with the hand; seeds keep `edge_margin_px` off silhouettes.
-        3
+        // 4: point-to-plane ICP of the static depth refines every pose (`icp`); frames where
+        //    the device reports no hand mask the nearest reported hands of the clip.
+        4
     }
     fn doc(&self) -> &'static str {
-        "camera pose of every clip frame relative to the first: static mask, LK point tracks, depth, RANSAC SE(3)"
+        "camera pose of every clip frame relative to the first: static mask, LK point tracks, depth, RANSAC SE(3), point-to-plane ICP"
     }
     fn params(&self) -> &'static [ParamSpec] {
         PARAMS
@@ -354,6 +437,7 @@ impl Stage for Stabilise {
             return Err(StageError::failed(format!("{}: clip {} frames {a}..={b} outside the recording's {} frames", ctx.recording.name, ctx.inputs[0], idx.frames)));
         }
         let mut stab = Stabiliser::new(params);
+        let clip_hands: Vec<Vec<Vec<[f32; 2]>>> = hands.frames[a..=b].iter().map(|hs| hs.iter().map(|hd| hd.image_landmarks.iter().map(|l| [l[0], l[1]]).collect()).collect()).collect();
         let mut doc = CameraTrajectoryDoc { format: SKILL_FORMAT, clip: ctx.inputs[0], frames: vec![], timestamps_ns: vec![], rotation_wxyz: vec![], translation_m: vec![], tracked: vec![], inliers: vec![] };
         for f in idx.span_frames(ctx.recording_path(), &ctx.recording.name, a as u64, b as u64)? {
             let f = f?;
@@ -364,7 +448,7 @@ impl Stage for Stabilise {
             }
             let gray = GrayImage::from_rgb(w, h, &f.color.data);
             let depth = f.depth.to_metres();
-            let hand_px: Vec<Vec<[f32; 2]>> = hands.frames[i].iter().map(|hd| hd.image_landmarks.iter().map(|l| [l[0], l[1]]).collect()).collect();
+            let hand_px = clip_hand_masks(&clip_hands, i - a);
             let hand_refs: Vec<&[[f32; 2]]> = hand_px.iter().map(|v| v.as_slice()).collect();
             let r = stab.step(&gray, &depth, &f.intrinsics, &hand_refs);
             let q = r.pose.rotation;
@@ -383,6 +467,27 @@ impl Stage for Stabilise {
     }
 }
 
+/// The hands (2D landmarks per hand) to mask in clip frame `i`, given every clip frame's hands:
+/// the frame's own, or, where the tracker reported none (a dropout inside the clip: the hand is
+/// still there), those of the nearest frames before and after that have hands, both, so the
+/// mask covers where the hand moved in between.
+pub fn clip_hand_masks(hands: &[Vec<Vec<[f32; 2]>>], i: usize) -> Vec<Vec<[f32; 2]>> {
+    match hands.get(i) {
+        Some(h) if !h.is_empty() => h.clone(),
+        Some(_) => {
+            let before = hands[..i].iter().rev().find(|h| !h.is_empty());
+            let after = hands[i + 1..].iter().find(|h| !h.is_empty());
+            before.into_iter().chain(after).flatten().cloned().collect()
+        }
+        None => vec![],
+    }
+}
+
+/// The pixel stride that samples about `target` points of a `w`×`h` image.
+pub fn icp_stride(w: usize, h: usize, target: usize) -> usize {
+    (((w * h) as f64 / target.max(1) as f64).sqrt().ceil() as usize).max(1)
+}
+
 fn stabilise_params(ctx: &StageContext<'_>) -> Result<StabiliseParams, StageError> {
     let points = ctx.i64("points")?;
     let iters = ctx.i64("ransac_iterations")?;
@@ -392,11 +497,21 @@ fn stabilise_params(ctx: &StageContext<'_>) -> Result<StabiliseParams, StageErro
     let frac = ctx.f64("keyframe_fraction")?;
     let planes = ctx.i64("planes")?;
     let edge = ctx.i64("edge_margin_px")?;
+    let icp_points = ctx.i64("icp_points")?;
+    let icp_iterations = ctx.i64("icp_iterations")?;
+    let (icp_max, icp_min) = (ctx.f64("icp_max_dist_m")?, ctx.f64("icp_min_dist_m")?);
+    let (icp_overlap, icp_key) = (ctx.f64("icp_min_overlap")?, ctx.f64("icp_keyframe_overlap")?);
+    if icp_points < 100 || icp_iterations < 1 || !(icp_min > 0.0 && icp_max >= icp_min) || !(0.0..=1.0).contains(&icp_overlap) || !(0.0..=1.0).contains(&icp_key) {
+        return Err(StageError::failed(format!(
+            "stages.stabilise: icp_points ({icp_points}) >= 100, icp_iterations ({icp_iterations}) >= 1, 0 < icp_min_dist_m ({icp_min}) <= icp_max_dist_m ({icp_max}), icp_min_overlap ({icp_overlap}) and icp_keyframe_overlap ({icp_key}) in 0..=1"
+        )));
+    }
     if points < 8 || iters < 1 || !(1..=8).contains(&levels) || window < 3 || window % 2 == 0 || inlier_m.is_nan() || inlier_m <= 0.0 || !(0.0..=1.0).contains(&frac) || !(0..=8).contains(&planes) || !(0..=16).contains(&edge) {
         return Err(StageError::failed(format!(
             "stages.stabilise: points ({points}) >= 8, ransac_iterations ({iters}) >= 1, levels ({levels}) in 1..=8, window ({window}) odd >= 3, inlier_m ({inlier_m}) > 0, keyframe_fraction ({frac}) in 0..=1, planes ({planes}) in 0..=8, edge_margin_px ({edge}) in 0..=16"
         )));
     }
+    let (min_depth_m, max_depth_m) = (ctx.f64("min_depth_m")? as f32, ctx.f64("max_depth_m")? as f32);
     let lk = LkParams { window: window as usize, levels: levels as usize, max_fb_error: ctx.f64("max_fb_px")? as f32, ..LkParams::default() };
     Ok(StabiliseParams {
         points: points as usize,
@@ -405,11 +520,22 @@ fn stabilise_params(ctx: &StageContext<'_>) -> Result<StabiliseParams, StageErro
         lk,
         hand_margin_px: ctx.f64("hand_margin_px")? as f32,
         keyframe_fraction: frac,
-        min_depth_m: ctx.f64("min_depth_m")? as f32,
-        max_depth_m: ctx.f64("max_depth_m")? as f32,
+        min_depth_m,
+        max_depth_m,
         min_points: 8,
         planes: planes as usize,
         edge_margin_px: edge as usize,
+        icp: ctx.bool("icp")?.then(|| IcpParams {
+            iterations: icp_iterations as usize,
+            max_dist_m: icp_max,
+            min_dist_m: icp_min,
+            min_depth_m,
+            max_depth_m,
+            ..IcpParams::default()
+        }),
+        icp_points: icp_points as usize,
+        icp_min_overlap: icp_overlap,
+        icp_keyframe_overlap: icp_key,
     })
 }
 
@@ -457,7 +583,9 @@ mod tests {
     #[test]
     fn a_frame_without_depth_holds_the_pose_and_recovers() {
         let k = CameraIntrinsics::pinhole(160, 120, 140.0, 140.0, 79.5, 59.5);
-        let mut s = Stabiliser::new(StabiliseParams { points: 120, ..Default::default() });
+        // The tracked points alone (ICP would place the frame after the blind one from its depth
+        // at once: checked at the end).
+        let mut s = Stabiliser::new(StabiliseParams { points: 120, icp: None, ..Default::default() });
         let moved = pose_from_axis_angle(Vector3::new(0.0, 0.01, 0.0), Vector3::new(0.01, 0.0, 0.0));
         let (img0, d0) = render(&k, &Pose::identity());
         let (img1, d1) = render(&k, &moved);
@@ -473,6 +601,54 @@ mod tests {
         assert!(back.held, "no points were seeded in the blind frame");
         let again = s.step(&img1, &d1, &k, &[]);
         assert!(!again.held && (again.pose.translation.vector - moved.translation.vector).norm() < 0.002);
+        // With ICP: held while blind, then placed by the depth against the first frame.
+        let mut s = Stabiliser::new(StabiliseParams { points: 120, ..Default::default() });
+        s.step(&img0, &d0, &k, &[]);
+        s.step(&img1, &d1, &k, &[]);
+        assert!(s.step(&img1, &vec![0.0; d1.len()], &k, &[]).held);
+        let back = s.step(&img1, &d1, &k, &[]);
+        assert!(!back.held && back.refined && back.inliers == 0, "{back:?}");
+        assert!((back.pose.translation.vector - moved.translation.vector).norm() < 0.002);
+    }
+
+    #[test]
+    fn depth_places_the_camera_where_a_textureless_scene_gives_no_points() {
+        // The ICP test room (floor, walls, a box, a tilted board) in flat grey: no corners, so
+        // the tracked points fail every frame and the pose comes from the depth alone.
+        let k = CameraIntrinsics::pinhole(160, 120, 140.0, 140.0, 79.5, 59.5);
+        let flat = GrayImage::from_fn(160, 120, |_, _| 128.0);
+        let mut s = Stabiliser::new(StabiliseParams { points: 100, ..Default::default() });
+        let mut worst = (0f64, 0f64);
+        for i in 0..8 {
+            let a = i as f64 / 7.0;
+            let truth = pose_from_axis_angle(Vector3::new(0.02 * a, -0.03 * a, 0.01 * a), Vector3::new(0.04 * a, -0.01 * a, 0.03 * a));
+            let depth = super::icp::tests::render(&k, &truth, None);
+            let r = s.step(&flat, &depth, &k, &[]);
+            if i > 0 {
+                assert!(r.refined && !r.held && r.inliers == 0, "frame {i}: {r:?}");
+            }
+            worst.0 = worst.0.max((r.pose.translation.vector - truth.translation.vector).norm());
+            worst.1 = worst.1.max(r.pose.rotation.angle_to(&truth.rotation).to_degrees());
+        }
+        assert!(worst.0 < 0.002 && worst.1 < 0.1, "worst error {:.2} mm {:.3}°", worst.0 * 1e3, worst.1);
+        // Without ICP the same frames are held at the first pose.
+        let mut s = Stabiliser::new(StabiliseParams { points: 100, icp: None, ..Default::default() });
+        s.step(&flat, &super::icp::tests::render(&k, &Pose::identity(), None), &k, &[]);
+        let moved = pose_from_axis_angle(Vector3::zeros(), Vector3::new(0.03, 0.0, 0.0));
+        let r = s.step(&flat, &super::icp::tests::render(&k, &moved, None), &k, &[]);
+        assert!(r.held && !r.refined && r.pose == Pose::identity());
+    }
+
+    #[test]
+    fn a_dropout_masks_the_nearest_reported_hands() {
+        let h = |x: f32| vec![vec![[x, 10.0f32], [x + 5.0, 20.0]]];
+        let clip = vec![h(10.0), vec![], vec![], h(40.0), vec![]];
+        assert_eq!(clip_hand_masks(&clip, 0), h(10.0));
+        let both: Vec<Vec<[f32; 2]>> = h(10.0).into_iter().chain(h(40.0)).collect();
+        assert_eq!(clip_hand_masks(&clip, 1), both);
+        assert_eq!(clip_hand_masks(&clip, 2), both);
+        assert_eq!(clip_hand_masks(&clip, 4), h(40.0), "after the last report: the last hands");
+        assert!(clip_hand_masks(&[vec![], vec![]], 1).is_empty() && clip_hand_masks(&clip, 9).is_empty());
     }
 
     #[test]
