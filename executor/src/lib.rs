@@ -6,7 +6,7 @@
 //! - [`keypoints`]: K keypoints common to the clips' first frames (best buddies, k-means) and
 //!   their matches in the live frame, lifted to 3D (Λ, K_live).
 //! - [`imitate`]: in-context imitation → hand trajectory in the live camera frame
-//!   ([`imitate::geometric`]; KAT through an LLM is not implemented yet).
+//!   ([`imitate::geometric`], or [`imitate::kat`]: KAT prompts to an OpenAI-compatible LLM).
 //! - [`gripper`]: hand joints → Robotiq 2F-85 poses (grasp / press / push).
 //! - [`sawyer`], [`plan`]: the arm's kinematics, IK along the path, time parameterisation.
 //! - [`safety`]: joint limits, workspace, table plane, joint jumps, speed and acceleration —
