@@ -130,4 +130,14 @@ mod tests {
         assert!(apply_overrides(&mut f, &["nope=1".into()]).is_err());
         assert!(apply_overrides(&mut f, &["a".into()]).is_err());
     }
+
+    #[test]
+    fn the_execution_floor_reads_the_geometric_mean() {
+        let r = serde_json::json!({ "execution": { "mean_success": { "geometric": 0.5, "oracle": 0.9 } } });
+        assert!(!check(&r, &[exec_floor(0.6)])[0].passed);
+        assert!(check(&r, &[exec_floor(0.5)])[0].passed);
+        // No geometric run (execution skipped): the floor fails rather than passing silently.
+        assert!(!check(&serde_json::json!({ "execution": { "mean_success": {} } }), &[exec_floor(0.0)])[0].passed);
+        assert!(!quick_defaults().iter().any(|f| f.name == "exec_success_mean"), "off by default");
+    }
 }
