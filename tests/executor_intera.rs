@@ -194,6 +194,8 @@ fn the_ros_path_grasps_the_can_with_commands_at_100_hz() {
     eprintln!("{err}");
     assert!(out.status.success(), "rpx-exec --backend intera failed:\n{err}");
     assert!(err.contains("intera: executing on") && err.contains("streamed") && err.contains("outcome: executed"), "{err}");
+    // The MuJoCo fingers stopped on the can, and the register map said so over Modbus (gOBJ).
+    assert!(err.contains("1 → ") && err.contains("mm, object detected"), "{err}");
     let report = node.finish();
     eprintln!("node report: {}", serde_json::to_string(&report["check"]).unwrap());
     let c = &report["commands"];

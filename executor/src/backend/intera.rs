@@ -172,9 +172,11 @@ type GripperFault = Arc<Mutex<Option<String>>>;
 
 /// Send each `(time, closed)` at its time after the stream's start; after each, watch the fingers
 /// until they stop or the next command is due. A fault sets `fault` and `cancel`.
-fn gripper_thread(mut g: Gripper, port: String, schedule: Vec<(f64, f64)>, speed: u8, force: u8, started: mpsc::Receiver<Instant>, done: Arc<AtomicBool>, cancel: Arc<AtomicBool>, fault: GripperFault) -> usize {
-    let Ok(t0) = started.recv() else { return 0 };
-    let mut sent = 0;
+///
+/// Returns what each command ended in (the fingers' report over Modbus).
+fn gripper_thread(mut g: Gripper, port: String, schedule: Vec<(f64, f64)>, speed: u8, force: u8, started: mpsc::Receiver<Instant>, done: Arc<AtomicBool>, cancel: Arc<AtomicBool>, fault: GripperFault) -> Vec<String> {
+    let Ok(t0) = started.recv() else { return Vec::new() };
+    let mut sent = Vec::new();
     for (i, &(t, closed)) in schedule.iter().enumerate() {
         let at = t0 + Duration::from_secs_f64(t);
         while Instant::now() < at {
@@ -193,12 +195,16 @@ fn gripper_thread(mut g: Gripper, port: String, schedule: Vec<(f64, f64)>, speed
             fail(e);
             return sent;
         }
-        sent += 1;
         let next = schedule.get(i + 1).map(|n| t0 + Duration::from_secs_f64(n.0));
         let window = next.map(|n| n.saturating_duration_since(Instant::now())).unwrap_or(Duration::from_secs(2)).min(Duration::from_secs(2));
         match g.wait_until_stopped(window) {
+            Ok(s) => sent.push(format!(
+                "{closed:.0} → {:.1} mm{}",
+                s.opening_mm(),
+                if s.object_detected() { ", object detected" } else { "" }
+            )),
             // Still moving when the next command is due (or the window ended): not a fault.
-            Ok(_) | Err(RobotiqError::Timeout { .. }) => {}
+            Err(RobotiqError::Timeout { status, .. }) => sent.push(format!("{closed:.0} → still moving at {:.1} mm", status.opening_mm())),
             Err(e) => {
                 fail(e);
                 return sent;
@@ -272,9 +278,9 @@ impl Backend for InteraBackend {
             (Err(e), None) => return Err(robot_err(e)),
             (Ok(r), None) => r,
         };
-        let gripper_sent = match worker {
+        let gripper_done = match worker {
             Some(h) => h.join().map_err(|_| BackendError::Robot("the gripper thread panicked".into()))?,
-            None => 0,
+            None => Vec::new(),
         };
         if let Some(g) = fault.lock().ok().and_then(|f| f.clone()) {
             return Err(BackendError::Robot(g));
@@ -284,13 +290,14 @@ impl Backend for InteraBackend {
             backend: self.name().into(),
             success: None,
             detail: format!(
-                "streamed {} joint commands in {secs:.2} s ({:.1} Hz) at speed scale {}, move to start {offset:.2} s, max tracking error {:.3} rad, {} of {} gripper commands sent",
+                "streamed {} joint commands in {secs:.2} s ({:.1} Hz) at speed scale {}, move to start {offset:.2} s, max tracking error {:.3} rad; {} of {} gripper commands sent ({})",
                 report.commands_sent,
                 (report.commands_sent.saturating_sub(1)) as f64 / secs.max(1e-9),
                 o.speed_scale,
                 report.max_tracking_error,
-                gripper_sent,
-                plan.gripper.len()
+                gripper_done.len(),
+                plan.gripper.len(),
+                gripper_done.join("; ")
             ),
             output: None,
         })

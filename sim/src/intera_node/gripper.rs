@@ -5,7 +5,7 @@
 //! requested speed) is `rpx_robot::robotiq::device::Model`, the same state machine as the
 //! stand-alone simulated gripper, with no object of its own: its opening is the *setpoint* the
 //! MuJoCo finger actuator follows. What the gripper reports comes from the physics: gPO from the
-//! MuJoCo finger joint, and gOBJ from whether the fingers reached the request or stalled short
+//! distance between the MuJoCo finger pads, and gOBJ from whether the fingers reached the request or stalled short
 //! of it (an object between them), as the real gripper decides it.
 //!
 //! ```
@@ -23,20 +23,12 @@ use rpx_robot::robotiq::device::{DeviceConfig, DeviceModel, Model};
 use rpx_robot::robotiq::registers::{self, STROKE_MM};
 use rpx_robot::robotiq::{ActivationStatus, ObjectStatus, Request, Status};
 
-use crate::robot::GRIPPER_CLOSED_RAD;
-
 /// Opening within this of the request counts as "at position" (mm).
 const AT_POSITION_MM: f64 = 1.5;
 /// Fingers slower than this are stalled (mm/s).
 const STALL_MM_S: f64 = 3.0;
 /// ... for this long before gOBJ reports contact.
 const STALL_TIME: Duration = Duration::from_millis(60);
-
-/// The MuJoCo finger's opening (mm) for the finger joint angle (rad): the linear map the sim's
-/// gripper command uses (0 rad = 85 mm open, `GRIPPER_CLOSED_RAD` = closed).
-pub fn opening_mm_of_angle(angle: f64) -> f64 {
-    (STROKE_MM * (1.0 - angle / GRIPPER_CLOSED_RAD)).clamp(0.0, STROKE_MM)
-}
 
 /// The register map over the simulated fingers; shared (behind a mutex) by the Modbus server
 /// and the physics loop.
@@ -63,10 +55,11 @@ impl MujocoGripper {
         1.0 - self.regs.opening_mm() / STROKE_MM
     }
 
-    /// What the physics measured: finger joint angle (rad) and its velocity (rad/s).
-    pub fn measured(&mut self, angle: f64, velocity: f64, now: Instant) {
-        self.measured_mm = opening_mm_of_angle(angle);
-        self.speed_mm_s = (velocity * STROKE_MM / GRIPPER_CLOSED_RAD).abs();
+    /// What the physics measured: the opening between the finger pads (mm) and its rate of
+    /// change (mm/s).
+    pub fn measured(&mut self, opening_mm: f64, speed_mm_s: f64, now: Instant) {
+        self.measured_mm = opening_mm.clamp(0.0, STROKE_MM);
+        self.speed_mm_s = speed_mm_s.abs();
         if self.speed_mm_s < STALL_MM_S {
             self.stalled_since.get_or_insert(now);
         } else {
@@ -142,15 +135,16 @@ mod tests {
         assert!((half - 0.5).abs() < 0.02, "{half}");
         assert!((g.setpoint_closed(ms(t0, 1100)) - 1.0).abs() < 1e-9);
         // The fingers stopped on a 66 mm object.
-        let angle = GRIPPER_CLOSED_RAD * (1.0 - 66.0 / 85.0);
-        g.measured(angle, 0.0, ms(t0, 1100));
+        g.measured(66.0, 0.5, ms(t0, 1100));
         assert_eq!(g.status(ms(t0, 1120)).object, ObjectStatus::Moving, "not stalled long enough yet");
         let s = g.status(ms(t0, 1200));
         assert_eq!(s.object, ObjectStatus::ContactClosing);
         assert!((s.opening_mm() - 66.0).abs() < 0.5, "{}", s.opening_mm());
-        // Open again: the fingers reach the request.
+        // Open again: moving fast is not a stall; then the fingers reach the request.
         g.write(Request::go_to(0, 255, 128), ms(t0, 1300));
-        g.measured(0.0, 0.0, ms(t0, 2000));
+        g.measured(70.0, 150.0, ms(t0, 1400));
+        assert_eq!(g.status(ms(t0, 1500)).object, ObjectStatus::Moving);
+        g.measured(85.0, 0.0, ms(t0, 2000));
         assert_eq!(g.status(ms(t0, 2100)).object, ObjectStatus::AtPosition);
     }
 }

@@ -294,8 +294,13 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>, on_ready: impl FnOnce(&Rea
     let start_z = task.rest_z();
     let mut progress = task.start_progress(&w);
     let hand_body = w.body_id("right_hand")?;
-    let finger = w.joint_id("finger_joint")?;
-    let finger_dof = w.model.jnt_dofadr()[finger] as usize;
+    // The opening the 2F-85 reports is between its finger pads: measured from the pad geoms,
+    // zeroed so the open gripper at start reads the full 85 mm stroke.
+    let pads = [w.geom_id("left_fingerpad_collision")?, w.geom_id("right_fingerpad_collision")?];
+    let pad_distance = |w: &World| (w.geom_pos(pads[0]) - w.geom_pos(pads[1])).norm() * 1e3;
+    let pad_offset = pad_distance(&w) - rpx_robot::robotiq::registers::STROKE_MM;
+    let mut opening = rpx_robot::robotiq::registers::STROKE_MM;
+    let mut opening_rate = 0.0f64;
     let t_node = Instant::now();
 
     // The gripper: the register map over the MuJoCo fingers, on a pty.
@@ -459,10 +464,12 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>, on_ready: impl FnOnce(&Rea
             w.set_gripper(closed);
             w.step();
             task.update_progress(&w, &mut progress, start_z);
-            let angle = w.joint_qpos(finger);
-            let vel = w.data.qvel()[finger_dof];
+            let o = pad_distance(&w) - pad_offset;
+            // Rate smoothed over ~20 ms: contact chatter is not motion.
+            opening_rate += ((o - opening) / dt - opening_rate) * 0.1;
+            opening = o;
             if let Ok(mut g) = grip.lock() {
-                g.measured(angle, vel, Instant::now());
+                g.measured(opening, opening_rate, Instant::now());
             }
         }
         let hand = w.world_to_base() * w.body_pose(hand_body);
