@@ -174,6 +174,8 @@ type GripperFault = Arc<Mutex<Option<String>>>;
 /// until they stop or the next command is due. A fault sets `fault` and `cancel`.
 ///
 /// Returns what each command ended in (the fingers' report over Modbus).
+// Everything the thread owns, passed once; a struct would only rename the arguments.
+#[allow(clippy::too_many_arguments)]
 fn gripper_thread(mut g: Gripper, port: String, schedule: Vec<(f64, f64)>, speed: u8, force: u8, started: mpsc::Receiver<Instant>, done: Arc<AtomicBool>, cancel: Arc<AtomicBool>, fault: GripperFault) -> Vec<String> {
     let Ok(t0) = started.recv() else { return Vec::new() };
     let mut sent = Vec::new();
