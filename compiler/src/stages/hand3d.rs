@@ -42,6 +42,7 @@ static PARAMS: &[ParamSpec] = &[
     ParamSpec { name: "joints", kind: ParamKind::Str, default: "\"measured\"", doc: "measured: lifted joints where they agree with the fit, the fitted shape elsewhere | fitted: the fitted shape everywhere" },
     ParamSpec { name: "min_depth_m", kind: ParamKind::Float, default: "0.1", doc: "depth below this is invalid" },
     ParamSpec { name: "max_depth_m", kind: ParamKind::Float, default: "5.0", doc: "depth above this is invalid" },
+    ParamSpec { name: "extrapolate_fit_s", kind: ParamKind::Float, default: "0.3", doc: "clip frames before the first (after the last) measured frame carry the hand on at the velocity fitted to the measured frames within this long of it (0: hold the first/last joints)" },
 ];
 
 /// Median of the valid depths (within [lo, hi]) in the (2r+1)² window around (u, v).
@@ -208,13 +209,60 @@ pub fn interpolate_gaps(ts: &[u64], joints: &mut [[[f32; 3]; 21]], measured: &[b
     }
 }
 
+/// Frames before the first and after the last measured frame moved on at each joint's velocity,
+/// fitted by least squares to the measured frames within `fit_ns` of that end (clips are extended
+/// to where the hand enters and leaves the view, where the tracker has not reported it yet: the
+/// hand is moving there, and holding it still would misplace it by all of that motion). Ends
+/// with fewer than two measured frames in the window are left as they are.
+pub fn extrapolate_ends(ts: &[u64], joints: &mut [[[f32; 3]; 21]], measured: &[bool], fit_ns: u64) {
+    let idx: Vec<usize> = (0..measured.len().min(ts.len()).min(joints.len())).filter(|&i| measured[i]).collect();
+    let (Some(&first), Some(&last)) = (idx.first(), idx.last()) else { return };
+    if fit_ns == 0 {
+        return;
+    }
+    let fit = |frames: Vec<usize>, t0: u64, joints: &[[[f32; 3]; 21]]| -> Option<[[[f64; 2]; 3]; 21]> {
+        if frames.len() < 2 {
+            return None;
+        }
+        let dt: Vec<f64> = frames.iter().map(|&i| ts[i] as f64 - t0 as f64).collect();
+        let mt = dt.iter().sum::<f64>() / dt.len() as f64;
+        let stt: f64 = dt.iter().map(|d| (d - mt) * (d - mt)).sum();
+        if !(stt > 0.0) {
+            return None;
+        }
+        Some(std::array::from_fn(|j| {
+            std::array::from_fn(|c| {
+                let m = frames.iter().map(|&i| joints[i][j][c] as f64).sum::<f64>() / frames.len() as f64;
+                let v = frames.iter().zip(&dt).map(|(&i, d)| (d - mt) * (joints[i][j][c] as f64 - m)).sum::<f64>() / stt;
+                [m - v * mt, v]
+            })
+        }))
+    };
+    let head: Vec<usize> = idx.iter().copied().filter(|&i| ts[i] - ts[first] <= fit_ns).collect();
+    if let Some(m) = fit(head, ts[first], joints) {
+        for i in 0..first {
+            let d = ts[i] as f64 - ts[first] as f64;
+            joints[i] = std::array::from_fn(|j| std::array::from_fn(|c| (m[j][c][0] + m[j][c][1] * d) as f32));
+        }
+    }
+    let tail: Vec<usize> = idx.iter().copied().filter(|&i| ts[last] - ts[i] <= fit_ns).collect();
+    if let Some(m) = fit(tail, ts[last], joints) {
+        for i in last + 1..joints.len().min(ts.len()) {
+            let d = ts[i] as f64 - ts[last] as f64;
+            joints[i] = std::array::from_fn(|j| std::array::from_fn(|c| (m[j][c][0] + m[j][c][1] * d) as f32));
+        }
+    }
+}
+
 impl Stage for Hand3d {
     fn name(&self) -> &'static str {
         "hand3d"
     }
     fn version(&self) -> u32 {
         // 2: lifted joints kept (free-scale residual) when the shape fit finds no consensus.
-        2
+        // 3: frames before the first / after the last measured one are extrapolated
+        //    (`extrapolate_fit_s`), not held.
+        3
     }
     fn doc(&self) -> &'static str {
         "metric 3D hand joints of every clip frame in the clip's first camera frame"
@@ -306,6 +354,7 @@ impl Stage for Hand3d {
         }
         let ts: Vec<u64> = want.iter().map(|&i| idx.timestamps_ns[i as usize]).collect();
         interpolate_gaps(&ts, &mut joints, &measured);
+        extrapolate_ends(&ts, &mut joints, &measured, (ctx.f64("extrapolate_fit_s")?.max(0.0) * 1e9) as u64);
         ctx.put_json(&HandTrajectoryDoc { format: SKILL_FORMAT, clip: ctx.inputs[0], handedness: label, frames: want, timestamps_ns: ts, joints, measured, residual_m: residual })
     }
 }
@@ -382,5 +431,31 @@ mod tests {
         assert_eq!(j[0][5], [1.0; 3]);
         assert!((j[2][7][0] - 2.0).abs() < 1e-6, "{:?}", j[2][7]);
         assert_eq!(j[4][20], [4.0; 3]);
+    }
+
+    #[test]
+    fn clip_ends_carry_the_hand_on_at_its_fitted_velocity() {
+        // Measured in frames 2..=5 moving 1 cm per 10 ns along x; frames 0, 1 and 6, 7 are not.
+        let ts: Vec<u64> = (0..8).map(|i| i * 10).collect();
+        let m = [false, false, true, true, true, true, false, false];
+        let mut j = vec![[[0f32; 3]; 21]; 8];
+        for i in 2..=5 {
+            j[i] = [[0.01 * i as f32, 0.2, 0.5]; 21];
+        }
+        interpolate_gaps(&ts, &mut j, &m);
+        let held = j.clone();
+        extrapolate_ends(&ts, &mut j, &m, 30);
+        for i in [0usize, 1, 6, 7] {
+            assert!((j[i][3][0] - 0.01 * i as f32).abs() < 1e-5 && (j[i][3][1] - 0.2).abs() < 1e-6, "frame {i}: {:?}", j[i][3]);
+        }
+        assert_eq!(&j[2..=5], &held[2..=5], "measured frames are untouched");
+        // Off, or one measured frame only: held.
+        let mut k = held.clone();
+        extrapolate_ends(&ts, &mut k, &m, 0);
+        assert_eq!(k, held);
+        let one = [false, false, true, false, false, false, false, false];
+        let mut k = held.clone();
+        extrapolate_ends(&ts, &mut k, &one, 30);
+        assert_eq!(k, held);
     }
 }
