@@ -335,6 +335,7 @@ fn ctrl_c_stops_the_arm_where_it_is() {
     let report = node.finish();
     // Stopped early: far fewer commands than the whole plan's ~1,570, and the can was not lifted.
     let count = report["commands"]["count"].as_u64().unwrap();
-    assert!(count > 150 && count < 800, "{count} commands");
+    // (How many before the stop depends on how long enabling and activating the gripper took.)
+    assert!(count > 20 && count < 800, "{count} commands");
     assert_eq!(report["check"]["success"], false, "{}", report["check"]);
 }
