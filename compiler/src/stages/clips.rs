@@ -28,7 +28,7 @@
 //! assert_eq!(runs, vec![(5, 8)]);
 //! // Backwards, the rightmost landmark (40 px at frame 5) is last in the image at frame 3;
 //! // forwards, the leftmost (60 px at frame 8) is last in it at frame 9.
-//! assert_eq!(extend_runs(&runs, &ts, &hands, [100, 100], 1_000_000_000, 300_000_000), vec![(3, 9)]);
+//! assert_eq!(extend_runs(&runs, &ts, &hands, [100, 100], 1_000_000_000, 300_000_000, 20.0), vec![(3, 9)]);
 //! ```
 use serde::{Deserialize, Serialize};
 
@@ -72,6 +72,7 @@ static PARAMS: &[ParamSpec] = &[
     ParamSpec { name: "min_clip_s", kind: ParamKind::Float, default: "0.5", doc: "shorter clips are dropped" },
     ParamSpec { name: "extend_max_s", kind: ParamKind::Float, default: "0.0", doc: "extend each clip at both ends while the hand, extrapolated at its fitted image velocity, would still be in view, by at most this long (0: off; needs the hands stage as input)" },
     ParamSpec { name: "extend_fit_s", kind: ParamKind::Float, default: "0.3", doc: "the hand's image velocity at a clip end is fitted to the reports within this long of it" },
+    ParamSpec { name: "extend_min_speed_px_s", kind: ParamKind::Float, default: "20.0", doc: "a hand slower than this (mean landmark speed, pixels/s) at a clip end is not entering or leaving: no extension there" },
 ];
 
 /// Frame ranges (inclusive) of active runs, gaps ≤ `max_gap_ns` merged, runs < `min_len_ns` dropped.
@@ -140,12 +141,13 @@ fn fit_motion(frames: &[(u64, &[[f32; 2]])], t0: u64) -> Option<Vec<([f64; 2], [
 pub const BORDER_PX: f64 = 5.0;
 
 /// `runs` (inclusive frame ranges, in order) extended at each end where the hand is at the image
-/// border (a landmark within [`BORDER_PX`] of it or outside), while the hand, moved on from that
+/// border (a landmark within [`BORDER_PX`] of it or outside) and moving (its landmarks' mean
+/// fitted speed at least `min_speed_px_s`), while the hand, moved on from that
 /// end at the image velocity fitted to the reports within `fit_ns` of it, would still have a
 /// landmark inside the `size` image — at most `max_ns` further, and never into the previous or
 /// next run. `hands[i]` is frame `i`'s hands (2D landmarks; the first hand is followed). Runs
 /// that come to touch are merged.
-pub fn extend_runs(runs: &[(usize, usize)], ts: &[u64], hands: &[Vec<Vec<[f32; 2]>>], size: [u32; 2], max_ns: u64, fit_ns: u64) -> Vec<(usize, usize)> {
+pub fn extend_runs(runs: &[(usize, usize)], ts: &[u64], hands: &[Vec<Vec<[f32; 2]>>], size: [u32; 2], max_ns: u64, fit_ns: u64, min_speed_px_s: f64) -> Vec<(usize, usize)> {
     let n = ts.len().min(hands.len());
     let inside = |p: [f64; 2]| p[0] >= 0.0 && p[1] >= 0.0 && p[0] <= size[0] as f64 - 1.0 && p[1] <= size[1] as f64 - 1.0;
     let reports = |a: usize, b: usize| -> Vec<(u64, &[[f32; 2]])> { (a..=b).filter_map(|i| hands[i].first().map(|h| (ts[i], h.as_slice()))).collect() };
@@ -161,8 +163,11 @@ pub fn extend_runs(runs: &[(usize, usize)], ts: &[u64], hands: &[Vec<Vec<[f32; 2
             let d = t as f64 - t0 as f64;
             motion.iter().any(|(p, v)| inside([p[0] + v[0] * d, p[1] + v[1] * d]))
         };
+        // At the border and moving: a still hand at the border (a hand resting at the image
+        // edge, a photo) is not entering or leaving.
         let at_border = |motion: &[([f64; 2], [f64; 2])]| {
-            motion.iter().any(|(p, _)| p[0] < BORDER_PX || p[1] < BORDER_PX || p[0] > size[0] as f64 - 1.0 - BORDER_PX || p[1] > size[1] as f64 - 1.0 - BORDER_PX)
+            let speed = motion.iter().map(|(_, v)| (v[0] * v[0] + v[1] * v[1]).sqrt()).sum::<f64>() / motion.len().max(1) as f64 * 1e9;
+            speed >= min_speed_px_s && motion.iter().any(|(p, _)| p[0] < BORDER_PX || p[1] < BORDER_PX || p[0] > size[0] as f64 - 1.0 - BORDER_PX || p[1] > size[1] as f64 - 1.0 - BORDER_PX)
         };
         // Backwards from the first report.
         let mut start = a;
@@ -229,7 +234,7 @@ impl Stage for Clips {
             let doc = landmarks_input(ctx, 0)?;
             let size = doc.image_size.ok_or_else(|| StageError::failed(format!("{}: stages.clips: the hand landmarks record no image size (rebuild the `hands` stage)", ctx.recording.name)))?;
             let hands: Vec<Vec<Vec<[f32; 2]>>> = doc.frames.iter().map(|f| f.iter().map(|h| h.image_landmarks.iter().map(|l| [l[0], l[1]]).collect()).collect()).collect();
-            runs = extend_runs(&runs, ts, &hands, size, extend_max, ns(ctx.f64("extend_fit_s")?));
+            runs = extend_runs(&runs, ts, &hands, size, extend_max, ns(ctx.f64("extend_fit_s")?), ctx.f64("extend_min_speed_px_s")?);
         }
         runs.retain(|&(a, b)| ts[b].saturating_sub(ts[a]) >= min_len);
         let mut list = ClipList { clips: Vec::with_capacity(runs.len()) };
@@ -276,7 +281,10 @@ mod tests {
             hands[i] = at(40.0); // still, in the middle: lost there, not extended
         }
         hands[36] = at(0.0); // one report: no velocity, no extension
-        let s = |runs: &[(usize, usize)], max_ns: u64| extend_runs(runs, &ts, &hands, [100, 100], max_ns, 300_000_000);
+        for i in 38..=39 {
+            hands[i] = at(0.5 * (i as f32 - 38.0)); // at the border, 5 px/s: resting there
+        }
+        let s = |runs: &[(usize, usize)], max_ns: u64| extend_runs(runs, &ts, &hands, [100, 100], max_ns, 300_000_000, 20.0);
         // Back to frame 8 (its right landmark at 0 px); forwards it is in the middle: no change.
         assert_eq!(s(&[(10, 14)], 1_000_000_000), vec![(8, 14)]);
         // On to frame 23 (its left landmark at 90 px; 100 px at frame 24 is outside).
@@ -287,6 +295,7 @@ mod tests {
         // The second run reaches back to the frame after the first: they touch and merge.
         assert_eq!(s(&[(10, 14), (16, 18)], 1_000_000_000), vec![(8, 18)]);
         assert_eq!(s(&runs, 0), runs.to_vec(), "off");
+        assert_eq!(s(&[(38, 39)], 1_000_000_000), vec![(38, 39)], "still at the border");
     }
 
     proptest! {

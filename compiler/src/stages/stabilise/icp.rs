@@ -25,24 +25,25 @@
 //! use rpx_compiler::stages::stabilise::icp::{align, DepthFrame, IcpParams};
 //! use rpx_core::camera::CameraIntrinsics;
 //! use rpx_core::geometry::{pose_from_axis_angle, Pose};
-//! // A camera 1 m from a wall (z = 1) with a floor below it (y = 0.3): two planes.
-//! let k = CameraIntrinsics::pinhole(64, 48, 60.0, 60.0, 31.5, 23.5);
-//! let render = |pose: &Pose| -> Vec<f32> {
-//!     (0..48 * 64).map(|i| {
-//!         let d = pose.rotation * Vector3::new((i % 64) as f64 - 31.5, (i / 64) as f64 - 23.5, 60.0) / 60.0;
-//!         let o = pose.translation.vector;
-//!         let wall = (1.0 - o.z) / d.z;
-//!         let floor = if d.y > 0.0 { (0.3 - o.y) / d.y } else { f64::MAX };
-//!         wall.min(floor) as f32 // d has z = 1 in the moved camera: the ray length is the depth
+//! // A camera 1.6 m from a wall, moved 3 cm towards it and tilted: the depth fixes the distance
+//! // and the tilts; the wall leaves x, y and the roll to the guess (here: none).
+//! let k = CameraIntrinsics::pinhole(120, 90, 100.0, 100.0, 59.5, 44.5);
+//! let wall = |pose: &Pose| -> Vec<f32> {
+//!     (0..90 * 120).map(|i| {
+//!         // The pixel's ray with z = 1 in the moved camera, so the ray parameter is the depth.
+//!         let d = pose.rotation * Vector3::new(((i % 120) as f64 - 59.5) / 100.0, ((i / 120) as f64 - 44.5) / 100.0, 1.0);
+//!         ((1.6 - pose.translation.vector.z) / d.z) as f32
 //!     }).collect()
 //! };
-//! let truth = pose_from_axis_angle(Vector3::new(0.0, 0.01, 0.0), Vector3::new(0.0, 0.01, 0.02));
-//! let p = IcpParams { stride: 1, ..IcpParams::default() };
-//! let all = vec![true; 64 * 48];
-//! let reference = DepthFrame::new(&render(&Pose::identity()), &k, &all, &p);
-//! let current = DepthFrame::new(&render(&truth), &k, &all, &p);
+//! let truth = pose_from_axis_angle(Vector3::new(0.01, 0.0, 0.0), Vector3::new(0.0, 0.0, 0.03));
+//! let p = IcpParams::default();
+//! let all = vec![true; 120 * 90];
+//! let reference = DepthFrame::new(&wall(&Pose::identity()), &k, &all, &p);
+//! let current = DepthFrame::new(&wall(&truth), &k, &all, &p);
 //! let fit = align(&reference, &current, &Pose::identity(), &p).unwrap();
-//! assert!((fit.pose.translation.vector - truth.translation.vector).norm() < 2e-3);
+//! assert_eq!(fit.degenerate_dims, 3);
+//! assert!((fit.pose.translation.vector.z - 0.03).abs() < 1e-3);
+//! assert!(fit.pose.rotation.angle_to(&truth.rotation).to_degrees() < 0.1);
 //! ```
 use nalgebra::{Matrix6, SymmetricEigen, Translation3, UnitQuaternion, Vector3, Vector6};
 use rpx_core::camera::{CameraIntrinsics, Distortion};
