@@ -15,8 +15,31 @@
 //! 0.2–0.4 ("pick up the cup" / "open the drawer" 0.24); 0.45 keeps paraphrases and drops tasks
 //! that merely share an object or a verb.
 //!
-//! The interaction type (grasp / press / push) is the majority `primitive` of the retrieved
-//! clips (ties go to the best-scoring clip's), the stand-in for the paper's VLM choice.
+//! **By primitive, then by sight** ([`retrieve_with_view`]). The embedded describer's captions
+//! name the motion and a colour ("push the small black object", "press the blue button"), never
+//! the object, so "close the microwave" shares no words with its own clips. The command's verbs
+//! therefore name a motion primitive through a documented lexicon ([`command_primitive`]:
+//! close/shut/push/slide → push, turn on/off, switch, press → press, pick up/grasp/take →
+//! grasp, wipe/clean → wipe, open/pull → open, …). When they do and the index has clips of that
+//! primitive, those clips are the candidates, whatever their caption's cosine; each is scored by
+//! sight against the live frame ([`visual_match`]: the mean best-match cosine of the clip's
+//! first-frame DINO patches near the demonstrated fingertips — what the hand acts on — among
+//! the live frame's patches; the object must be in view) and the score is
+//! `caption_weight`·cosine + (1 − `caption_weight`)·visual. Candidates more than
+//! `visual_margin` below the best visual match, or under `min_visual`, are dropped. A command
+//! without a lexicon verb, or whose primitive no clip has, falls back to the caption cosine and
+//! its threshold, so "juggle three balls" is still refused with the closest captions.
+//!
+//! **What this cannot resolve without a VLM**: which object a command names when several of
+//! the same primitive are in view (a can and a beer: "grasp the beer" picks whichever
+//! demonstrated object looks most like something in view — the nouns are never read);
+//! indirect commands without a motion verb ("give me something to call my mom" has no lexicon
+//! verb and no caption names a phone: refused); verbs the lexicon does not list; clips whose
+//! primitive the describer got wrong (they are candidates for the wrong verbs).
+//!
+//! The interaction type (grasp / press / push) is the command's primitive when the lexicon
+//! gives one, else the majority `primitive` of the retrieved clips (ties go to the
+//! best-scoring clip's), the stand-in for the paper's VLM choice.
 //!
 //! ```
 //! use rpx_executor::retrieve::{rank, RetrievalParams};
@@ -25,10 +48,14 @@
 //! assert_eq!(ranked.iter().map(|(i, _)| *i).collect::<Vec<_>>(), vec![0, 1]);
 //! ```
 
+use nalgebra::{DMatrix, Point3};
+use rpx_core::hand::{HandJoint, Handedness, HandPose};
 use rpx_core::index::manifest::ClipRecord;
 use rpx_core::index::{Index, IndexError};
 use rpx_models::text_embedding::{TextEmbedder, TextEmbeddingError};
 use serde::Serialize;
+
+use crate::keypoints::PatchSet;
 
 /// Retrieval settings.
 #[derive(Debug, Clone, PartialEq)]
@@ -43,11 +70,31 @@ pub struct RetrievalParams {
     /// Only consider clips that carry a hand trajectory and first-frame descriptors (what the
     /// later steps need); caption-only clips still appear among the "closest" of an error.
     pub require_demonstration: bool,
+    /// Map the command's verbs to a primitive and take that primitive's clips (module docs).
+    pub by_primitive: bool,
+    /// Weight of the caption cosine against the visual match in a candidate's score.
+    pub caption_weight: f32,
+    /// Candidates whose visual match is further than this below the best one's are dropped.
+    pub visual_margin: f32,
+    /// A candidate needs at least this visual match (mean best-match cosine) to be plausible.
+    pub min_visual: f32,
+    /// Clip patches within this distance of the demonstrated fingertips are matched, metres.
+    pub focus_radius: f64,
 }
 
 impl Default for RetrievalParams {
     fn default() -> Self {
-        Self { z: 10, threshold: 0.45, relative_margin: 0.2, require_demonstration: true }
+        Self {
+            z: 10,
+            threshold: 0.45,
+            relative_margin: 0.2,
+            require_demonstration: true,
+            by_primitive: true,
+            caption_weight: 0.5,
+            visual_margin: 0.1,
+            min_visual: 0.3,
+            focus_radius: 0.12,
+        }
     }
 }
 
@@ -61,8 +108,14 @@ pub struct RetrievedClip {
     pub index: u32,
     pub caption: String,
     pub primitive: Option<String>,
-    /// Cosine between the command and the caption embeddings.
+    /// The ranking score: the caption cosine, or with a live view the weighted sum of the
+    /// caption cosine and the visual match (module docs).
     pub score: f32,
+    /// Cosine between the command and the caption embeddings.
+    pub caption_score: f32,
+    /// Mean best-match cosine of the clip's patches near the demonstrated hand in the live
+    /// frame (`None` without a live view).
+    pub visual: Option<f32>,
 }
 
 /// The clips retrieved for a command.
@@ -71,8 +124,14 @@ pub struct Retrieval {
     pub command: String,
     /// Best first.
     pub clips: Vec<RetrievedClip>,
-    /// Majority primitive of the clips, when any clip has one.
+    /// The command's primitive (lexicon) when it chose the candidates, else the majority
+    /// primitive of the clips, when any clip has one.
     pub primitive: Option<String>,
+    /// The primitive the command's verbs name, when the lexicon knows one.
+    pub command_primitive: Option<String>,
+    /// Every candidate of the command's primitive with its scores, best first, including
+    /// the ones dropped by the visual margin (for the report).
+    pub candidates: Vec<RetrievedClip>,
 }
 
 /// Why retrieval found nothing to imitate.
@@ -88,6 +147,10 @@ pub enum RetrieveError {
     NoDemonstrations,
     #[error("no clip matches {command:?} (best cosine below the threshold {threshold:.2}); closest captions: {}", format_closest(.closest))]
     NoMatch { command: String, threshold: f32, closest: Vec<(String, f32)> },
+    #[error("no {primitive:?} clip shows what is in view for {command:?}: best visual match {best:.2} below {min:.2} (is the object in the camera's view?); candidates: {}", format_closest(.closest))]
+    NotInView { command: String, primitive: String, best: f32, min: f32, closest: Vec<(String, f32)> },
+    #[error("clip {clip}: {msg}")]
+    Clip { clip: String, msg: String },
 }
 
 fn format_closest(c: &[(String, f32)]) -> String {
@@ -134,7 +197,179 @@ fn has_demonstration(c: &ClipRecord) -> bool {
     c.trajectory.is_some() && c.descriptors.is_some()
 }
 
-/// Retrieve the clips for an already embedded command.
+/// The verb lexicon: (phrase, primitive), multi-word phrases first. A command's primitive is
+/// that of its earliest phrase (word-aligned).
+pub const VERB_LEXICON: &[(&str, &str)] = &[
+    ("turn on", "press"),
+    ("turn off", "press"),
+    ("switch on", "press"),
+    ("switch off", "press"),
+    ("pick up", "grasp"),
+    ("put down", "place"),
+    ("set down", "place"),
+    ("press", "press"),
+    ("switch", "press"),
+    ("click", "press"),
+    ("tap", "press"),
+    ("close", "push"),
+    ("shut", "push"),
+    ("push", "push"),
+    ("slide", "push"),
+    ("shove", "push"),
+    ("nudge", "push"),
+    ("grasp", "grasp"),
+    ("grab", "grasp"),
+    ("take", "grasp"),
+    ("lift", "grasp"),
+    ("pick", "grasp"),
+    ("hold", "grasp"),
+    ("fetch", "grasp"),
+    ("wipe", "wipe"),
+    ("clean", "wipe"),
+    ("scrub", "wipe"),
+    ("erase", "wipe"),
+    ("rub", "wipe"),
+    ("open", "open"),
+    ("pull", "open"),
+    ("place", "place"),
+    ("put", "place"),
+    ("rotate", "rotate"),
+    ("twist", "rotate"),
+    ("turn", "rotate"),
+];
+
+/// The primitive a command's verbs name ([`VERB_LEXICON`]), if any.
+///
+/// ```
+/// use rpx_executor::retrieve::command_primitive;
+/// assert_eq!(command_primitive("Close the microwave"), Some("push"));
+/// assert_eq!(command_primitive("turn on the light"), Some("press"));
+/// assert_eq!(command_primitive("wipe the marker off the table"), Some("wipe"));
+/// assert_eq!(command_primitive("juggle three balls"), None);
+/// ```
+pub fn command_primitive(command: &str) -> Option<&'static str> {
+    let words: Vec<String> = command.to_lowercase().split(|c: char| !c.is_alphanumeric()).filter(|w| !w.is_empty()).map(String::from).collect();
+    for start in 0..words.len() {
+        for (phrase, primitive) in VERB_LEXICON {
+            let p: Vec<&str> = phrase.split(' ').collect();
+            if words.len() >= start + p.len() && p.iter().zip(&words[start..]).all(|(a, b)| a == b) {
+                return Some(primitive);
+            }
+        }
+    }
+    None
+}
+
+/// How well a clip's first frame matches the live view: the mean, over the clip's patches with
+/// a 3D point within `radius` of any `focus` point (the demonstrated fingertips; the 16 nearest
+/// patches when none is that close), of their best cosine among the live patches. `None` when
+/// the clip has no patch with a point or the descriptors differ in dimension.
+pub fn visual_match(clip: &PatchSet, focus: &[Point3<f64>], radius: f64, live: &PatchSet) -> Option<f32> {
+    if clip.dim() != live.dim() || live.is_empty() {
+        return None;
+    }
+    let mut near: Vec<(usize, f64)> = clip
+        .points
+        .iter()
+        .enumerate()
+        .filter_map(|(i, p)| p.map(|p| (i, focus.iter().map(|f| (f - p).norm()).fold(f64::INFINITY, f64::min))))
+        .collect();
+    if near.is_empty() {
+        return None;
+    }
+    near.sort_by(|a, b| a.1.total_cmp(&b.1));
+    let within = near.iter().filter(|(_, d)| *d <= radius).count().max(16.min(near.len()));
+    let rows: Vec<f32> = near[..within].iter().flat_map(|(i, _)| clip.row(*i).iter().copied()).collect();
+    let q = DMatrix::from_row_slice(within, clip.dim(), &rows);
+    let l = DMatrix::from_row_slice(live.len(), live.dim(), &(0..live.len()).flat_map(|i| live.row(i).iter().copied()).collect::<Vec<_>>());
+    let s = q * l.transpose();
+    let total: f32 = (0..s.nrows()).map(|r| s.row(r).iter().copied().fold(f32::NEG_INFINITY, f32::max)).sum();
+    Some(total / within as f32)
+}
+
+/// The fingertips of a clip's hand trajectory (its first camera frame), every frame.
+pub fn clip_fingertips(index: &Index, clip: &ClipRecord) -> Result<Vec<Point3<f64>>, RetrieveError> {
+    let label = format!("{}#{}", clip.recording, clip.index);
+    let traj = index.trajectory(clip).map_err(|e| RetrieveError::Clip { clip: label.clone(), msg: e.to_string() })?;
+    let Some(traj) = traj else { return Ok(Vec::new()) };
+    let tips = [HandJoint::ThumbTip, HandJoint::IndexTip, HandJoint::MiddleTip];
+    Ok(traj.joints.iter().flat_map(|j| {
+        let h = HandPose { handedness: Handedness::Right, joints: *j, confidence: [1.0; 21] };
+        tips.map(|t| h.point(t))
+    }).filter(|p| p.coords.iter().all(|v| v.is_finite())).collect())
+}
+
+/// A clip's first-frame patch set from the index.
+pub fn clip_patches(index: &Index, clip: &ClipRecord) -> Result<Option<PatchSet>, RetrieveError> {
+    let label = format!("{}#{}", clip.recording, clip.index);
+    let cerr = |msg: String| RetrieveError::Clip { clip: label.clone(), msg };
+    let Some(doc) = index.descriptors(clip).map_err(|e| cerr(e.to_string()))? else { return Ok(None) };
+    let bytes = index.object(&doc.descriptors).map_err(|e| cerr(e.to_string()))?;
+    PatchSet::from_document(&doc, &bytes, &label).map(Some).map_err(|e| cerr(e.to_string()))
+}
+
+fn record(clips: &[ClipRecord], row: usize, score: f32, caption_score: f32, visual: Option<f32>) -> RetrievedClip {
+    let c = &clips[row];
+    RetrievedClip { row, recording: c.recording.clone(), index: c.index, caption: c.caption.clone().unwrap_or_default(), primitive: c.primitive.clone(), score, caption_score, visual }
+}
+
+/// Retrieve the clips for an already embedded command, by primitive and — with `live`, the live
+/// frame's patch descriptors — by sight (module docs).
+pub fn retrieve_embedded_with_view(index: &Index, command: &str, query: &[f32], params: &RetrievalParams, live: Option<&PatchSet>) -> Result<Retrieval, RetrieveError> {
+    let clips = index.clips();
+    let emb = index.f32_array("embeddings")?;
+    if emb.shape.len() != 2 || emb.shape[0] as usize != clips.len() || emb.shape[1] as usize != query.len() {
+        return Err(RetrieveError::Shape { shape: emb.shape.clone(), clips: clips.len(), dim: query.len() });
+    }
+    if params.require_demonstration && !clips.iter().any(has_demonstration) {
+        return Err(RetrieveError::NoDemonstrations);
+    }
+    let verb = if params.by_primitive { command_primitive(command) } else { None };
+    let Some(primitive) = verb else {
+        return retrieve_embedded(index, command, query, params);
+    };
+    let dim = query.len();
+    let all = cosines(query, emb.as_slice().chunks_exact(dim));
+    let usable = |row: usize| !params.require_demonstration || has_demonstration(&clips[row]);
+    let of_primitive: Vec<(usize, f32)> =
+        all.iter().copied().filter(|&(row, _)| usable(row) && clips[row].primitive.as_deref().is_some_and(|p| p.trim().eq_ignore_ascii_case(primitive))).collect();
+    if of_primitive.is_empty() {
+        // No clip of that primitive: the caption cosine decides, with its threshold.
+        let mut r = retrieve_embedded(index, command, query, params)?;
+        r.command_primitive = Some(primitive.to_string());
+        return Ok(r);
+    }
+    let mut candidates: Vec<RetrievedClip> = Vec::with_capacity(of_primitive.len());
+    for &(row, cos) in &of_primitive {
+        let visual = match live {
+            Some(live) => {
+                let set = clip_patches(index, &clips[row])?;
+                let tips = clip_fingertips(index, &clips[row])?;
+                set.and_then(|s| visual_match(&s, &tips, params.focus_radius, live))
+            }
+            None => None,
+        };
+        let score = match visual {
+            Some(v) => params.caption_weight * cos + (1.0 - params.caption_weight) * v,
+            None => cos,
+        };
+        candidates.push(record(clips, row, score, cos, visual));
+    }
+    candidates.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.row.cmp(&b.row)));
+    let best_visual = candidates.iter().filter_map(|c| c.visual).fold(f32::NEG_INFINITY, f32::max);
+    let picked: Vec<RetrievedClip> = if live.is_some() && best_visual.is_finite() {
+        if best_visual < params.min_visual {
+            let closest = candidates.iter().take(3).map(|c| (c.caption.clone(), c.visual.unwrap_or(0.0))).collect();
+            return Err(RetrieveError::NotInView { command: command.into(), primitive: primitive.into(), best: best_visual, min: params.min_visual, closest });
+        }
+        candidates.iter().filter(|c| c.visual.is_some_and(|v| v >= best_visual - params.visual_margin)).take(params.z).cloned().collect()
+    } else {
+        candidates.iter().take(params.z).cloned().collect()
+    };
+    Ok(Retrieval { command: command.to_string(), clips: picked, primitive: Some(primitive.to_string()), command_primitive: Some(primitive.to_string()), candidates })
+}
+
+/// Retrieve the clips for an already embedded command by the caption cosine alone.
 pub fn retrieve_embedded(index: &Index, command: &str, query: &[f32], params: &RetrievalParams) -> Result<Retrieval, RetrieveError> {
     let clips = index.clips();
     let emb = index.f32_array("embeddings")?;
@@ -153,17 +388,7 @@ pub fn retrieve_embedded(index: &Index, command: &str, query: &[f32], params: &R
         .iter()
         .filter(|(row, s)| *s >= floor && usable(*row))
         .take(params.z)
-        .map(|&(row, score)| {
-            let c = &clips[row];
-            RetrievedClip {
-                row,
-                recording: c.recording.clone(),
-                index: c.index,
-                caption: c.caption.clone().unwrap_or_default(),
-                primitive: c.primitive.clone(),
-                score,
-            }
-        })
+        .map(|&(row, score)| record(clips, row, score, score, None))
         .collect();
     if picked.is_empty() {
         // Distinct captions, best first: an index has many clips of one caption.
@@ -180,13 +405,20 @@ pub fn retrieve_embedded(index: &Index, command: &str, query: &[f32], params: &R
         return Err(RetrieveError::NoMatch { command: command.to_string(), threshold: params.threshold, closest });
     }
     let primitive = majority_primitive(&picked);
-    Ok(Retrieval { command: command.to_string(), clips: picked, primitive })
+    Ok(Retrieval { command: command.to_string(), clips: picked, primitive, command_primitive: None, candidates: Vec::new() })
 }
 
-/// Embed `command` with `embedder` (the index's sentence model) and retrieve.
+/// Embed `command` with `embedder` (the index's sentence model) and retrieve (by primitive
+/// and caption, no live view).
 pub fn retrieve(index: &Index, embedder: &TextEmbedder, command: &str, params: &RetrievalParams) -> Result<Retrieval, RetrieveError> {
+    retrieve_with_view(index, embedder, command, params, None)
+}
+
+/// Embed `command` and retrieve, ranking the command primitive's clips by sight against
+/// `live` (the live frame's patch descriptors) when given.
+pub fn retrieve_with_view(index: &Index, embedder: &TextEmbedder, command: &str, params: &RetrievalParams, live: Option<&PatchSet>) -> Result<Retrieval, RetrieveError> {
     let q = embedder.embed_one(command)?;
-    retrieve_embedded(index, command, &q, params)
+    retrieve_embedded_with_view(index, command, &q, params, live)
 }
 
 /// Most frequent primitive (case-folded); ties go to the one that appears first (best score).
@@ -208,7 +440,7 @@ mod tests {
     use super::*;
 
     fn clip(p: Option<&str>, score: f32) -> RetrievedClip {
-        RetrievedClip { row: 0, recording: "r".into(), index: 0, caption: String::new(), primitive: p.map(Into::into), score }
+        RetrievedClip { row: 0, recording: "r".into(), index: 0, caption: String::new(), primitive: p.map(Into::into), score, caption_score: score, visual: None }
     }
 
     #[test]
@@ -223,7 +455,7 @@ mod tests {
     #[test]
     fn rank_threshold_and_z() {
         let rows = [[0.0f32, 1.0], [1.0, 0.1], [1.0, 0.0], [f32::NAN, 0.0]];
-        let p = RetrievalParams { z: 5, threshold: 0.9, relative_margin: 1.0, require_demonstration: false };
+        let p = RetrievalParams { z: 5, threshold: 0.9, relative_margin: 1.0, require_demonstration: false, ..Default::default() };
         let r = rank(&[1.0, 0.0], rows.iter().map(|r| &r[..]), &p);
         assert_eq!(r.iter().map(|x| x.0).collect::<Vec<_>>(), vec![2, 1]);
         assert!((r[0].1 - 1.0).abs() < 1e-6);
