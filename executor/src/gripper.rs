@@ -212,6 +212,61 @@ pub fn densify_gripper_path(poses: &[GripperPose], max_step_m: f64, max_step_rad
     out
 }
 
+/// Wiping with the fingertips, as the 2F-85 can: each pose turned to point straight down
+/// (approach axis −`up`, the table's normal) with its closing axis kept as near its own as the
+/// turn allows (projected onto the table), and moved so that the closed fingertips (`reach`
+/// past the grip site) sit where the mapped contact point (the grip site) was. A person wipes
+/// with the flat of the fingers; mapped as they are, the gripper would lie on its side with its
+/// body on the table.
+pub fn point_down(poses: &[GripperPose], up: &Vector3<f64>, reach: f64) -> Vec<GripperPose> {
+    let Some(up) = up.try_normalize(1e-9) else { return poses.to_vec() };
+    poses
+        .iter()
+        .map(|g| {
+            let z = -up;
+            let y0 = g.pose.rotation * Vector3::y();
+            let x0 = g.pose.rotation * Vector3::x();
+            let y = (y0 - up * up.dot(&y0)).try_normalize(1e-6).or_else(|| (x0 - up * up.dot(&x0)).try_normalize(1e-6)).unwrap_or_else(|| up.cross(&Vector3::x()).normalize());
+            let x = y.cross(&z);
+            let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
+            let site = g.pose.translation.vector + up * reach;
+            GripperPose { pose: Pose::from_parts(Translation3::from(site), UnitQuaternion::from_rotation_matrix(&r)), opening: g.opening }
+        })
+        .collect()
+}
+
+/// The same grasp turned half a turn about the approach axis (grip-site z): the 2F-85's two
+/// fingers and its body map onto themselves, so the pose is equivalent for the gripper.
+pub fn half_turn(p: &GripperPose) -> GripperPose {
+    let flip = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI);
+    GripperPose { pose: Pose::from_parts(p.pose.translation, p.pose.rotation * flip), opening: p.opening }
+}
+
+/// Of a trajectory and its [`half_turn`], the one whose first pose is nearer (rotation angle)
+/// `reference` — the robot's current grip-site orientation — so the wrist does not have to
+/// turn round (or jump to another IK branch) for an equivalent grasp. Returns the poses and
+/// whether they were turned.
+///
+/// ```
+/// use rpx_core::geometry::Pose;
+/// use rpx_executor::gripper::{nearer_half_turn, GripperPose};
+/// use nalgebra::{UnitQuaternion, Vector3};
+/// let turned = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 3.0);
+/// let path = [GripperPose { pose: Pose::from_parts(Default::default(), turned), opening: 1.0 }];
+/// let (out, flipped) = nearer_half_turn(&path, &UnitQuaternion::identity());
+/// assert!(flipped && out[0].pose.rotation.angle() < 0.2);
+/// ```
+pub fn nearer_half_turn(poses: &[GripperPose], reference: &UnitQuaternion<f64>) -> (Vec<GripperPose>, bool) {
+    let Some(first) = poses.first() else { return (Vec::new(), false) };
+    let as_is = first.pose.rotation.angle_to(reference);
+    let turned = half_turn(first).pose.rotation.angle_to(reference);
+    if turned + 1e-9 < as_is {
+        (poses.iter().map(half_turn).collect(), true)
+    } else {
+        (poses.to_vec(), false)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -308,5 +363,48 @@ mod tests {
         assert_eq!(path[0], a);
         assert_eq!(*path.last().unwrap(), b);
         assert!((path[10].opening - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn half_turn_is_chosen_towards_the_current_wrist() {
+        // A downward grasp whose closing axis is turned 170° about the approach axis from the
+        // wrist's: the half turn brings it within 10° of the wrist.
+        let down = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+        let wrist = down;
+        let yaw = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 170f64.to_radians());
+        let path: Vec<GripperPose> = (0..5)
+            .map(|k| GripperPose { pose: Pose::from_parts(Translation3::new(0.6, 0.0, 0.1 - 0.01 * k as f64), down * yaw), opening: 0.5 })
+            .collect();
+        let (out, flipped) = nearer_half_turn(&path, &wrist);
+        assert!(flipped);
+        for (a, b) in out.iter().zip(&path) {
+            // Same grip site, same approach axis, closing axis reversed.
+            assert!((a.pose.translation.vector - b.pose.translation.vector).norm() < 1e-12);
+            assert!((a.pose.rotation * Vector3::z() - b.pose.rotation * Vector3::z()).norm() < 1e-9);
+            assert!((a.pose.rotation * Vector3::y() + b.pose.rotation * Vector3::y()).norm() < 1e-9);
+            assert!((a.pose.rotation.angle_to(&wrist) - 10f64.to_radians()).abs() < 1e-9);
+        }
+        // Already the nearer one: unchanged.
+        let (same, flipped) = nearer_half_turn(&out, &wrist);
+        assert!(!flipped && same == out);
+        assert!(nearer_half_turn(&[], &wrist).0.is_empty());
+    }
+
+    #[test]
+    fn wiping_poses_point_down_with_the_fingertips_on_the_contact() {
+        // A flat-fingered wipe: approach axis along +x (horizontal), closing axis tilted.
+        let r = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2) * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.3);
+        let g = GripperPose { pose: Pose::from_parts(Translation3::new(0.6, 0.1, -0.1), r), opening: 0.0 };
+        let out = point_down(&[g], &Vector3::z(), 0.018);
+        let p = &out[0].pose;
+        assert!((p.rotation * Vector3::z() + Vector3::z()).norm() < 1e-9);
+        assert!((p.rotation * Vector3::y()).z.abs() < 1e-9);
+        // The closed fingertips are where the contact point was.
+        let tips = p * Point3::new(0.0, 0.0, 0.018);
+        assert!((tips - Point3::new(0.6, 0.1, -0.1)).norm() < 1e-9, "{tips}");
+        // The closing axis keeps its direction on the table.
+        let y0 = r * Vector3::y();
+        let y0 = Vector3::new(y0.x, y0.y, 0.0).normalize();
+        assert!((p.rotation * Vector3::y() - y0).norm() < 1e-9);
     }
 }

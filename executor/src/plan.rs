@@ -37,6 +37,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rpx_core::geometry::Pose;
 
+/// How far inside the URDF limits IK keeps every joint, radians.
+pub const LIMIT_MARGIN: f64 = 2e-3;
+
 /// IK settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct IkParams {
@@ -123,10 +126,20 @@ impl<'a> Planner<'a> {
         &self.params
     }
 
+    /// `q` clamped to `LIMIT_MARGIN` inside the joint limits: the timed spline through a
+    /// waypoint exactly at a limit overshoots it by a hair, which the plan's validation refuses.
+    fn inside(&self, q: &Joints) -> Joints {
+        let mut out = *q;
+        for (v, l) in out.iter_mut().zip(self.robot.limits()) {
+            *v = v.clamp(l.lower + LIMIT_MARGIN, l.upper - LIMIT_MARGIN);
+        }
+        out
+    }
+
     /// Damped least squares from `start`, pulled towards `rest` in the null space.
     fn descend(&self, target: &Pose, start: &Joints, rest: &Joints) -> Attempt {
         let p = &self.params;
-        let mut q = self.robot.clamp(start);
+        let mut q = self.inside(start);
         let mut best = Attempt { q, position_error: f64::INFINITY, rotation_error: f64::INFINITY };
         for _ in 0..p.max_iterations {
             let (pose, j) = self.robot.forward_with_jacobian(&q);
@@ -163,7 +176,7 @@ impl<'a> Planner<'a> {
             for (v, d) in next.iter_mut().zip(dq.iter()) {
                 *v += d;
             }
-            q = self.robot.clamp(&next);
+            q = self.inside(&next);
         }
         best
     }
@@ -187,6 +200,74 @@ impl<'a> Planner<'a> {
             }
         }
         Err(IkFailure::NotConverged { attempts: self.params.restarts + 1, position_error: best.position_error, rotation_error: best.rotation_error })
+    }
+
+    /// Up to `n` distinct IK solutions of `target` (warm from `seed`, then restarts near the
+    /// seed and anywhere), nearest to `seed` first (largest joint change).
+    pub fn solutions(&self, target: &Pose, seed: &Joints, n: usize) -> Vec<Joints> {
+        let p = &self.params;
+        let mut rng = ChaCha8Rng::seed_from_u64(p.seed ^ 0x5eed);
+        let mut out: Vec<Joints> = Vec::new();
+        let push = |q: Joints, out: &mut Vec<Joints>| {
+            if !out.iter().any(|o| max_jump(o, &q).1 < 0.2) {
+                out.push(q);
+            }
+        };
+        let warm = self.descend(target, seed, seed);
+        if warm.converged(p) {
+            push(warm.q, &mut out);
+        }
+        for k in 0..p.restarts.max(n) {
+            if out.len() >= n {
+                break;
+            }
+            let start = if k % 2 == 0 {
+                let mut s = *seed;
+                for v in s.iter_mut() {
+                    *v += rng.random_range(-0.8..0.8);
+                }
+                self.robot.clamp(&s)
+            } else {
+                self.random_configuration(&mut rng)
+            };
+            let a = self.descend(target, &start, seed);
+            if a.converged(p) {
+                push(a.q, &mut out);
+            }
+        }
+        out.sort_by(|a, b| max_jump(a, seed).1.total_cmp(&max_jump(b, seed).1));
+        out
+    }
+
+    /// IK for a trajectory reached from `start` by a joint-space move: the first pose's
+    /// solutions nearest `start` first ([`Planner::solutions`], at most `candidates`), the
+    /// trajectory followed from each with [`Planner::solve_path`] until one has a continuous
+    /// solution at every waypoint (else the one that got furthest). Returns the first pose's
+    /// configuration and the path (whose first solution is that configuration).
+    /// A straight Cartesian approach from an arbitrary start can drive the wrist onto a branch
+    /// from which the rest of the trajectory is unreachable without a flip; trying the first
+    /// pose's branches avoids that.
+    pub fn solve_trajectory(&self, targets: &[Pose], start: &Joints, candidates: usize) -> Result<(Joints, JointPath), IkFailure> {
+        let Some(first) = targets.first() else {
+            return Err(IkFailure::NotConverged { attempts: 0, position_error: f64::INFINITY, rotation_error: f64::INFINITY });
+        };
+        let firsts = self.solutions(first, start, candidates.max(1));
+        if firsts.is_empty() {
+            return self.solve(first, start).map(|q| (q, self.solve_path(targets, &q)));
+        }
+        let mut best: Option<(usize, Joints, JointPath)> = None;
+        for q0 in firsts {
+            let path = self.solve_path(targets, &q0);
+            let reached = path.solutions.iter().position(|s| s.is_err()).unwrap_or(path.solutions.len());
+            if reached == path.solutions.len() {
+                return Ok((q0, path));
+            }
+            if best.as_ref().is_none_or(|b| reached > b.0) {
+                best = Some((reached, q0, path));
+            }
+        }
+        let (_, q0, path) = best.expect("at least one candidate was tried");
+        Ok((q0, path))
     }
 
     /// A configuration drawn uniformly within the joint limits.

@@ -46,10 +46,13 @@ pub struct SafetyLimits {
 
 impl SafetyLimits {
     /// Defaults for a Sawyer at a table: a box in front of the robot within its reach
-    /// (x 0–1.1 m, y ±0.9 m, z −0.5–0.9 m), 2 cm table clearance, 0.5 rad per waypoint.
+    /// (x −0.15–1.1 m, y ±0.9 m, z −0.5–0.9 m), 2 cm table clearance, 0.5 rad per waypoint.
+    /// The box reaches 15 cm behind the base's y–z plane because rpx-sim's ready pose holds the
+    /// grip site at x ≈ 0 (y ≈ −0.5 m): a box starting at x = 0 refused moves out of the
+    /// robot's own start pose.
     pub fn sawyer(table: Plane) -> Self {
         Self {
-            workspace_min: [0.0, -0.9, -0.5],
+            workspace_min: [-0.15, -0.9, -0.5],
             workspace_max: [1.1, 0.9, 0.9],
             table,
             table_margin: 0.02,
@@ -167,6 +170,84 @@ pub fn check_timing(traj: &TimedTrajectory, timing: &TimingLimits) -> Result<(),
     Ok(())
 }
 
+/// How far closed 2F-85 fingertips reach past the grip site along its approach axis, metres
+/// (rpx-sim's oracles: the closed fingertips are 18 mm past the TCP).
+pub const CLOSED_FINGERTIP_REACH_M: f64 = 0.018;
+
+/// Height above `table` of the lowest gripper point at pose `g`: the points [`check_path`]
+/// tests (grip site, fingertips at the widest opening) and, when closed, the fingertips' reach.
+pub fn lowest_gripper_height(g: &crate::gripper::GripperPose, table: &Plane) -> f64 {
+    let p = &g.pose;
+    let mut pts = vec![p * Point3::origin(), p * Point3::new(0.0, STROKE_M / 2.0, 0.0), p * Point3::new(0.0, -STROKE_M / 2.0, 0.0)];
+    if g.opening < 0.5 {
+        pts.push(p * Point3::new(0.0, 0.0, CLOSED_FINGERTIP_REACH_M));
+    }
+    pts.iter().map(|q| table.signed_distance(q)).fold(f64::INFINITY, f64::min)
+}
+
+/// How a trajectory was moved onto the live table by [`fit_to_table`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TableFit {
+    /// Lowest gripper point above the table before the shift, metres.
+    pub lowest_before_m: f64,
+    /// Shift applied along the table normal (positive: up), metres.
+    pub shift_m: f64,
+    /// The shift needed was larger than the bound: nothing was moved.
+    pub exceeded: bool,
+}
+
+/// Move a gripper trajectory along the table normal so that its lowest point (see
+/// [`lowest_gripper_height`]) is `target` above the live table: up when it is lower (a
+/// demonstration whose recovered hand went under the table — camera drift in stabilisation,
+/// depth noise — would otherwise be refused by safety), and with `snap` also down when it is
+/// higher (contact tasks such as wiping must touch the table). A shift larger than
+/// `max_shift` is not applied (`exceeded`): the trajectory is too far off to be trusted, and
+/// safety reports it.
+///
+/// ```
+/// use rpx_core::geometry::{Plane, Pose};
+/// use rpx_executor::{gripper::GripperPose, safety::{fit_to_table, lowest_gripper_height}};
+/// let table = Plane::horizontal(-0.1);
+/// let mut path = vec![GripperPose { pose: Pose::translation(0.6, 0.0, -0.15), opening: 1.0 }];
+/// let fit = fit_to_table(&mut path, &table, 0.02, false, 0.12);
+/// assert!((fit.shift_m - 0.07).abs() < 1e-9);
+/// assert!((lowest_gripper_height(&path[0], &table) - 0.02).abs() < 1e-9);
+/// ```
+pub fn fit_to_table(poses: &mut [crate::gripper::GripperPose], table: &Plane, target: f64, snap: bool, max_shift: f64) -> TableFit {
+    let lowest = poses.iter().map(|g| lowest_gripper_height(g, table)).fold(f64::INFINITY, f64::min);
+    if !lowest.is_finite() {
+        return TableFit { lowest_before_m: lowest, shift_m: 0.0, exceeded: false };
+    }
+    let shift = if lowest < target || snap { target - lowest } else { 0.0 };
+    if shift.abs() > max_shift {
+        return TableFit { lowest_before_m: lowest, shift_m: 0.0, exceeded: true };
+    }
+    let v = table.normal.into_inner() * shift;
+    for g in poses.iter_mut() {
+        g.pose.translation.vector += v;
+    }
+    TableFit { lowest_before_m: lowest, shift_m: shift, exceeded: false }
+}
+
+/// Raise each pose whose lowest gripper point ([`lowest_gripper_height`]) is below `target`
+/// above the table just enough to reach it (along the table normal); returns how many were
+/// raised. After [`fit_to_table`], this is for trajectories whose shape, not just their height,
+/// is off: a demonstration whose camera drifted during stabilisation sinks through the table as
+/// the clip goes on, so no single shift puts it on the table; clamping keeps what is above and
+/// lays what is below onto the table (for a wipe, that is the stroke along it).
+pub fn clamp_to_table(poses: &mut [crate::gripper::GripperPose], table: &Plane, target: f64) -> usize {
+    let mut raised = 0;
+    let n = table.normal.into_inner();
+    for g in poses.iter_mut() {
+        let h = lowest_gripper_height(g, table);
+        if h.is_finite() && h < target {
+            g.pose.translation.vector += n * (target - h);
+            raised += 1;
+        }
+    }
+    raised
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -254,5 +335,49 @@ mod tests {
         }
         let e = check_timing(&fast, &timing).unwrap_err();
         assert!(matches!(e, SafetyViolation::Velocity { segment: 0, joint: "right_j0", .. } | SafetyViolation::Acceleration { segment: 0, joint: "right_j0", .. }), "{e}");
+    }
+
+    #[test]
+    fn trajectories_are_fitted_onto_the_table_within_a_bound() {
+        use crate::gripper::GripperPose;
+        let table = Plane::horizontal(-0.10);
+        // A closed gripper pointing down: its fingertips reach 18 mm below the grip site.
+        let down = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), std::f64::consts::PI);
+        let at = |z: f64| GripperPose { pose: rpx_core::geometry::Pose::from_parts(nalgebra::Translation3::new(0.6, 0.0, z), down), opening: 0.0 };
+        let low = vec![at(0.0), at(-0.15), at(-0.05)];
+        assert!((lowest_gripper_height(&low[1], &table) - (-0.05 - 0.018)).abs() < 1e-9);
+        // Raised so the lowest fingertip is 5 mm above the table; the shape is kept.
+        let mut p = low.clone();
+        let fit = fit_to_table(&mut p, &table, 0.005, false, 0.12);
+        assert!(!fit.exceeded && (fit.shift_m - 0.073).abs() < 1e-9, "{fit:?}");
+        assert!((lowest_gripper_height(&p[1], &table) - 0.005).abs() < 1e-9);
+        assert!((p[0].pose.translation.z - p[1].pose.translation.z - 0.15).abs() < 1e-9);
+        // High enough already: untouched unless snapped down onto the table.
+        let mut high = vec![at(0.1)];
+        assert_eq!(fit_to_table(&mut high, &table, 0.005, false, 0.12).shift_m, 0.0);
+        let fit = fit_to_table(&mut high, &table, -0.0005, true, 0.12);
+        assert!(fit.exceeded && fit.shift_m == 0.0 && (fit.lowest_before_m - 0.182).abs() < 1e-9, "{fit:?}");
+        let mut near = vec![at(-0.05)];
+        let fit = fit_to_table(&mut near, &table, -0.0005, true, 0.12);
+        assert!((lowest_gripper_height(&near[0], &table) + 0.0005).abs() < 1e-9 && fit.shift_m < 0.0, "{fit:?}");
+        // Too far under the table: not moved, flagged.
+        let mut deep = vec![at(-0.5)];
+        let fit = fit_to_table(&mut deep, &table, 0.005, false, 0.12);
+        assert!(fit.exceeded && deep[0].pose.translation.z == -0.5);
+    }
+
+    #[test]
+    fn poses_under_the_table_are_laid_onto_it() {
+        use crate::gripper::GripperPose;
+        let table = Plane::horizontal(-0.10);
+        let at = |z: f64| GripperPose { pose: rpx_core::geometry::Pose::translation(0.6, 0.0, z), opening: 1.0 };
+        // A drifting demonstration: it sinks 30 cm through the table.
+        let mut p: Vec<GripperPose> = (0..7).map(|k| at(0.1 - 0.05 * k as f64)).collect();
+        assert_eq!(clamp_to_table(&mut p, &table, 0.005), 3);
+        for (k, g) in p.iter().enumerate() {
+            let h = lowest_gripper_height(g, &table);
+            let expected = (0.2 - 0.05 * k as f64).max(0.005);
+            assert!((h - expected).abs() < 1e-9, "pose {k}: {h} vs {expected}");
+        }
     }
 }
