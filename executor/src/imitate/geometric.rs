@@ -15,6 +15,15 @@
 //!    translation from the weighted centroids.
 //! 3. **Carry** the hand trajectory M_c through the transform into the live camera frame.
 //!
+//! **On the table** ([`imitate_on_tables`], what `rpx-exec` uses): where the table is found
+//! under both the clip's first frame and the live frame, step 2 is replaced by a fit that needs
+//! one right match instead of three — rotation and height from the two tables and the cameras'
+//! headings, in-plane translation from a weighted one-point consensus ([`table_aligned_fit`]).
+//! Its limits: the yaw assumes the person faced the table as the robot does (an object
+//! demonstrated from its side is carried turned by that angle), and a trajectory the compiler
+//! recovered badly (camera drift in stabilisation sinks the hand through the table as the clip
+//! goes on) is carried as badly.
+//!
 //! Then all carried trajectories are **resampled** to a common length (the median) in normalised
 //! time, demonstrations with a residual above `max_rms` or further than `max_disagreement` from
 //! the per-frame median of the others are **rejected** (of two that disagree, the better fit is
@@ -39,8 +48,8 @@
 //! assert!((out.hands[0].point(rpx_core::hand::HandJoint::Wrist) - Point3::new(0.05, 0.05, 1.0)).norm() < 1e-5);
 //! ```
 
-use nalgebra::{Point3, Translation3, Vector3};
-use rpx_core::geometry::{kabsch, ransac_rigid, Pose, RansacParams};
+use nalgebra::{Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use rpx_core::geometry::{kabsch, ransac_rigid, Plane, Pose, RansacParams};
 use rpx_core::hand::{HandJoint, HandPose, NUM_JOINTS};
 
 use super::{DemoFit, Demonstration, ImitateError, Imitation, LivePoints};
@@ -62,11 +71,13 @@ pub struct GeometricParams {
     /// σ of the combination weights 1 / (rms² + σ²), metres.
     pub weight_sigma: f64,
     pub seed: u64,
+    /// Inlier distance of the in-plane one-point consensus of [`table_aligned_fit`], metres.
+    pub table_inlier_threshold: f64,
 }
 
 impl Default for GeometricParams {
     fn default() -> Self {
-        Self { relevance_sigma: 0.05, inlier_threshold: 0.03, min_spread: 0.04, max_rms: 0.03, max_disagreement: 0.10, weight_sigma: 0.01, seed: 0 }
+        Self { relevance_sigma: 0.05, inlier_threshold: 0.03, min_spread: 0.04, max_rms: 0.03, max_disagreement: 0.10, weight_sigma: 0.01, seed: 0, table_inlier_threshold: 0.03 }
     }
 }
 
@@ -75,6 +86,38 @@ const AGREEMENT_JOINTS: [HandJoint; 3] = [HandJoint::Wrist, HandJoint::IndexTip,
 
 /// Imitate: fit, carry, resample, reject outliers, combine.
 pub fn imitate(demos: &[Demonstration], live: &LivePoints, params: &GeometricParams) -> Result<Imitation, ImitateError> {
+    combine(demos, live, params, &|_, d| fit_demo(d, live, params))
+}
+
+/// The table planes under each demonstration's first frame (its camera frame; `None` where
+/// none was found) and under the live frame (live camera frame), normals towards the camera.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tables {
+    pub demos: Vec<Option<Plane>>,
+    pub live: Plane,
+}
+
+/// Imitate with the demonstrations aligned on the table ([`table_aligned_fit`]) where both
+/// tables are known, else by the rigid keypoint fit.
+///
+/// Why: the human clips are recorded in other rooms, from a chest camera, so most keypoint
+/// matches between a clip's first frame and the robot's view are wrong, and a 6-DoF fit through
+/// three of them (the rigid fit) puts the hand anywhere — under the table, or half a metre off
+/// (measured on `rpx-eval quick` recordings: no three of 16 keypoints agreed within 3 cm).
+/// The table fixes three of the six degrees of freedom without any match (its normal: two
+/// rotations; its height), the cameras' headings (optical axis projected on the table: the
+/// person and the robot both face the table) fix the yaw, and only the in-plane translation is
+/// left to the keypoints: one match fixes it, so a weighted one-point consensus over the
+/// relevant keypoints (those near the demonstrated fingertips) finds the object from the few
+/// matches that are right.
+pub fn imitate_on_tables(demos: &[Demonstration], live: &LivePoints, tables: &Tables, params: &GeometricParams) -> Result<Imitation, ImitateError> {
+    combine(demos, live, params, &|c, d| match tables.demos.get(c).copied().flatten() {
+        Some(t) => table_aligned_fit(d, &t, &tables.live, live, params),
+        None => fit_demo(d, live, params),
+    })
+}
+
+fn combine(demos: &[Demonstration], live: &LivePoints, params: &GeometricParams, fit_one: &dyn Fn(usize, &Demonstration) -> DemoFit) -> Result<Imitation, ImitateError> {
     if demos.is_empty() {
         return Err(ImitateError::NoDemonstrations);
     }
@@ -84,9 +127,9 @@ pub fn imitate(demos: &[Demonstration], live: &LivePoints, params: &GeometricPar
     }
     let mut fits = Vec::with_capacity(demos.len());
     let mut carried: Vec<Option<Vec<HandPose>>> = Vec::with_capacity(demos.len());
-    for d in demos {
+    for (c, d) in demos.iter().enumerate() {
         validate(d)?;
-        let mut fit = fit_demo(d, live, params);
+        let mut fit = fit_one(c, d);
         let hands = match (&fit.transform, &fit.rejected) {
             (Some(t), None) if fit.rms_m <= params.max_rms => Some(d.hands.iter().map(|h| h.transformed(t)).collect::<Vec<_>>()),
             (Some(_), None) => {
@@ -251,6 +294,105 @@ fn fit_demo(d: &Demonstration, live: &LivePoints, params: &GeometricParams) -> D
     fit.rms_m = (src.iter().zip(&dst).zip(&w).map(|((s, t), w)| (transform * s - t).norm_squared() * w).sum::<f64>() / wsum).sqrt();
     fit.transform = Some(transform);
     fit
+}
+
+/// The demonstration → live transform that puts the demonstration's table onto the live one
+/// (normals and heights), turns the demonstration camera's heading (optical axis projected on
+/// its table) onto the live camera's, and shifts along the table by the weighted one-point
+/// consensus (inlier distance `table_inlier_threshold`) of the relevant keypoint pairs' in-plane
+/// displacements, refined as the weighted mean over its inliers (see [`imitate_on_tables`]).
+pub fn table_aligned_fit(d: &Demonstration, demo_table: &Plane, live_table: &Plane, live: &LivePoints, params: &GeometricParams) -> DemoFit {
+    let mut fit = DemoFit {
+        label: d.label.clone(),
+        transform: None,
+        pairs: 0,
+        used: 0,
+        inliers: 0,
+        rms_m: f64::INFINITY,
+        rotation_from_scene: true,
+        disagreement_m: 0.0,
+        weight: 0.0,
+        rejected: None,
+    };
+    let frame = |n: &Vector3<f64>| -> Option<Rotation3<f64>> {
+        let z = Vector3::z();
+        let f = (z - n * n.dot(&z)).try_normalize(1e-6)?;
+        let l = n.cross(&f);
+        Some(Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[f, l, *n])))
+    };
+    let (Some(fd), Some(fl)) = (frame(&demo_table.normal), frame(&live_table.normal)) else {
+        fit.rejected = Some("a camera looks straight along its table's normal: no heading to align".into());
+        return fit;
+    };
+    let rotation = UnitQuaternion::from_rotation_matrix(&(fl * fd.inverse()));
+    let n = live_table.normal.into_inner();
+    let lift = n * (live_table.offset - demo_table.offset);
+    let pairs = relevant_pairs(d, live, params);
+    fit.pairs = pairs.len();
+    fit.used = pairs.iter().filter(|p| p.2 >= 0.1).count();
+    if pairs.is_empty() {
+        fit.rejected = Some("no keypoint valid in both the demonstration and the live frame".into());
+        return fit;
+    }
+    // In-plane displacement each pair asks for.
+    let shifts: Vec<Vector3<f64>> = pairs
+        .iter()
+        .map(|(a, b, _)| {
+            let v = b.coords - (rotation * a.coords + lift);
+            v - n * n.dot(&v)
+        })
+        .collect();
+    let thr = params.table_inlier_threshold;
+    let score = |t: &Vector3<f64>| -> (f64, Vec<usize>) {
+        let mut total = 0.0;
+        let mut inl = Vec::new();
+        for (k, s) in shifts.iter().enumerate() {
+            let r = (s - t).norm();
+            if r <= thr {
+                total += pairs[k].2 * (1.0 - (r / thr).powi(2));
+                inl.push(k);
+            }
+        }
+        (total, inl)
+    };
+    let Some((_, mut inl)) = shifts.iter().map(|t| score(t)).max_by(|a, b| a.0.total_cmp(&b.0)) else {
+        fit.rejected = Some("no keypoint consensus".into());
+        return fit;
+    };
+    let mut t = Vector3::zeros();
+    for _ in 0..3 {
+        let wsum: f64 = inl.iter().map(|&k| pairs[k].2).sum();
+        if wsum <= 0.0 {
+            break;
+        }
+        t = inl.iter().fold(Vector3::zeros(), |a, &k| a + shifts[k] * pairs[k].2) / wsum;
+        let (_, next) = score(&t);
+        if next.is_empty() || next == inl {
+            break;
+        }
+        inl = next;
+    }
+    let wsum: f64 = inl.iter().map(|&k| pairs[k].2).sum::<f64>().max(f64::MIN_POSITIVE);
+    fit.inliers = inl.len();
+    fit.rms_m = (inl.iter().map(|&k| (shifts[k] - t).norm_squared() * pairs[k].2).sum::<f64>() / wsum).sqrt();
+    fit.transform = Some(Pose::from_parts(Translation3::from(lift + t), rotation));
+    fit
+}
+
+/// (demonstration point, live point, weight = relevance × live match quality) of every keypoint
+/// valid on both sides (see the module docs).
+fn relevant_pairs(d: &Demonstration, live: &LivePoints, params: &GeometricParams) -> Vec<(Point3<f64>, Point3<f64>, f64)> {
+    d.keypoints
+        .iter()
+        .zip(&live.points)
+        .zip(&live.weights)
+        .filter_map(|((a, b), &w)| Some(((*a)?, (*b)?, w)).filter(|_| w > 0.0))
+        .map(|(a, b, w)| {
+            let near = d.hands.iter().flat_map(|h| FINGERTIPS.map(|j| (h.point(j) - a).norm())).fold(f64::INFINITY, f64::min);
+            let sigma = params.relevance_sigma.max(1e-6);
+            (a, b, w * (-(near / sigma).powi(2)).exp().max(MIN_RELEVANCE))
+        })
+        .collect()
 }
 
 /// The rigid transform whose inliers (residual ≤ `threshold`) carry the most weight (each
