@@ -18,7 +18,7 @@ use rpx_models::registry::Registry;
 use rpx_models::text_embedding::TextEmbedder;
 use rpx_sim::tasks::TaskKind;
 
-const RUNS: usize = 4;
+const RUNS: usize = 8;
 
 fn main() {
     let dir = tempfile::tempdir().expect("temporary directory");
@@ -39,11 +39,14 @@ fn main() {
     let open_s = t.elapsed().as_secs_f64();
     let obs = SimBackend::new("grasp_can", 11).expect("scene").observe(640, 480).expect("render");
 
-    let names = ["retrieve", "keypoints", "imitate", "gripper", "IK", "safety", "execute"];
+    // The steps plan_command reports, in order (the live frame is described first: retrieval
+    // ranks the clips by how well they match it), then the dry run.
+    let names = ["describe", "retrieve", "keypoints", "imitate", "gripper", "IK", "safety", "execute"];
     let mut runs: Vec<Vec<f64>> = Vec::new();
     for _ in 0..RUNS {
         let mut steps = Vec::new();
         let planned = plan_command(&index, &models, &obs, "grasp the can", &Config::default(), &mut |s| steps.push(s.seconds)).expect("plan");
+        assert_eq!(steps.len(), names.len() - 1, "plan_command's steps changed; update the bench's names");
         let t = Instant::now();
         DryRun::new(None).execute(&planned.plan).expect("dry run");
         steps.push(t.elapsed().as_secs_f64());
@@ -72,5 +75,10 @@ fn main() {
         wt.iter().copied().fold(f64::INFINITY, f64::min),
         wt.iter().copied().fold(0.0, f64::max)
     );
+    // p95 over the warm runs (nearest rank: with 7 warm runs, the slowest).
+    let mut sorted = wt.clone();
+    sorted.sort_by(|a, b| a.total_cmp(b));
+    let rank = ((0.95 * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
+    println!("\nwarm total p95 (nearest rank over {} runs): {:.3} s (goal: < 1 s)", sorted.len(), sorted[rank - 1]);
     println!("\ncold = first run, including loading the DINO model at the index's input size inside `keypoints`.");
 }

@@ -6,6 +6,18 @@
 //! head camera); gripper poses go to the robot base through the observation's camera-to-base
 //! calibration; IK, safety and timing work in the base frame.
 //!
+//! Order: the live frame is described first (DINO at the index's input size), because
+//! retrieval ranks the command primitive's clips by how well they match it
+//! ([`crate::retrieve`]); the demonstrations are imitated on the live table
+//! ([`geometric::imitate_on_tables`]); the gripper trajectory takes the half-turn-equivalent
+//! orientation nearer the wrist ([`crate::gripper::nearer_half_turn`]), wiping points the
+//! fingers down ([`crate::gripper::point_down`]), and the trajectory is put onto the live table
+//! ([`crate::safety::fit_to_table`]: a shift of at most `max_table_shift`; for contact motions
+//! also [`crate::safety::clamp_to_table`] per pose). IK reaches a pre-approach pose
+//! `approach_height` above the first pose by a joint-space move, then follows a straight line
+//! down and the trajectory, trying the first pose's IK branches nearest-first
+//! ([`Planner::solve_trajectory`]).
+//!
 //! Gripper open/close: a person's grip width is not the 2F-85's command (the object stops the
 //! fingers), so for grasps the mapped opening is split at the midpoint of its range over the
 //! trajectory: narrower is "closed". Press and push keep the gripper closed. Where the command
@@ -39,7 +51,7 @@ use crate::imitate::{geometric, kat, replay, DemoFit, Demonstration, ImitateErro
 use crate::keypoints::{common_keypoints_near, match_live, patch_points, KeypointParams, LiveKeypoint, PatchSet};
 use crate::observation::{Observation, TableParams};
 use crate::plan::{time_parameterise, IkParams, JointPath, Planner, TimingLimits};
-use crate::retrieve::{retrieve, Retrieval, RetrievalParams};
+use crate::retrieve::{Retrieval, RetrievalParams};
 use crate::safety::{check_path, check_timing, SafetyLimits, SafetyViolation};
 use crate::sawyer::{Joints, Sawyer};
 
@@ -82,6 +94,12 @@ pub struct Config {
     /// Densification of the gripper path before IK.
     pub max_step_m: f64,
     pub max_step_rad: f64,
+    /// Largest shift along the table normal that puts a trajectory onto the live table, m.
+    pub max_table_shift: f64,
+    /// Wiping: the lowest gripper point's height above the table (negative: into it), m.
+    pub wipe_depth: f64,
+    /// Height of the pre-approach pose above the first pose, metres.
+    pub approach_height: f64,
 }
 
 impl Default for Config {
@@ -106,6 +124,9 @@ impl Default for Config {
             max_depth_m: 5.0,
             max_step_m: 0.01,
             max_step_rad: 0.05,
+            max_table_shift: 0.12,
+            wipe_depth: -0.0005,
+            approach_height: 0.10,
         }
     }
 }
@@ -242,11 +263,30 @@ pub fn dino_config_of(set: &PatchSet) -> Option<DinoConfig> {
 pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: &str, cfg: &Config, on_step: &mut dyn FnMut(&Step)) -> Result<Planned, ExecError> {
     let mut timer = Timer { steps: Vec::new(), on_step, t: Instant::now() };
 
+    // 0. The live frame's DINO descriptors, computed as the index's were (its input size and
+    // layer), first: retrieval ranks clips by how well they match what is in view.
+    let probe = index.clips().iter().find(|c| c.descriptors.is_some()).ok_or(crate::retrieve::RetrieveError::NoDemonstrations)?;
+    let probe_set = crate::retrieve::clip_patches(index, probe)?.ok_or(crate::retrieve::RetrieveError::NoDemonstrations)?;
+    let dino_cfg = dino_config_of(&probe_set).ok_or_else(|| ExecError::LiveDescriptors("the index's descriptors carry no patch grid".into()))?;
+    let dino = models.dino(dino_cfg)?;
+    let live_desc = dino.describe(&obs.rgb).map_err(|e| ExecError::LiveDescriptors(e.to_string()))?;
+    let live_points = patch_points(&live_desc.grid, &obs.depth_m, &obs.intrinsics, cfg.max_depth_m);
+    let live_set = PatchSet::from_descriptors(live_desc, live_points)?;
+    timer.done("describe", format!("live frame: {} DINO patches", live_set.len()));
+
     // 1. Retrieve.
-    let retrieval = retrieve(index, &models.embedder, command, &cfg.retrieval)?;
+    let retrieval = crate::retrieve::retrieve_with_view(index, &models.embedder, command, &cfg.retrieval, Some(&live_set))?;
     timer.done(
         "retrieve",
-        format!("{} clips, best {:.2} {:?}", retrieval.clips.len(), retrieval.clips[0].score, retrieval.clips[0].caption),
+        format!(
+            "{} clips (primitive {}), best {:.2} {:?} (caption {:.2}, visual {})",
+            retrieval.clips.len(),
+            retrieval.primitive.as_deref().unwrap_or("-"),
+            retrieval.clips[0].score,
+            retrieval.clips[0].caption,
+            retrieval.clips[0].caption_score,
+            retrieval.clips[0].visual.map_or("-".to_string(), |v| format!("{v:.2}"))
+        ),
     );
 
     // 2. Keypoints: the clips' first-frame descriptors, common keypoints, live matches.
@@ -276,20 +316,36 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
     for (d, m) in demos.iter_mut().zip(&common.per_clip) {
         d.keypoints = m.points.clone();
     }
-    let dino_cfg = dino_config_of(&sets[0]).ok_or_else(|| ExecError::LiveDescriptors("the index's descriptors carry no patch grid".into()))?;
-    let dino = models.dino(dino_cfg)?;
-    let live_desc = dino.describe(&obs.rgb).map_err(|e| ExecError::LiveDescriptors(e.to_string()))?;
-    let live_points = patch_points(&live_desc.grid, &obs.depth_m, &obs.intrinsics, cfg.max_depth_m);
-    let live_set = PatchSet::from_descriptors(live_desc, live_points)?;
     let live = match_live(&common, &sets[0], &live_set, &cfg.keypoints)?;
     let usable = live.iter().filter(|l| l.rejected.is_none()).count();
     timer.done("keypoints", format!("K = {} common to {} clips; {usable} matched live", common.len(), sets.len()));
+
+    // The live table (base frame).
+    let table = match cfg.table_height {
+        Some(h) => Plane::horizontal(h),
+        None => obs.table_plane(&TableParams::default())?,
+    };
 
     // 3. Imitate.
     let lp = LivePoints { points: live.iter().map(|l| l.point).collect(), weights: live.iter().map(|l| l.weight).collect() };
     let mut llm_note = String::new();
     let imitation = match cfg.method {
-        Method::Geometric => geometric::imitate(&demos, &lp, &cfg.geometric)?,
+        Method::Geometric => {
+            // The tables under the clips' first frames and under the live frame align the
+            // demonstrations on the live table (geometric::imitate_on_tables).
+            let demo_tables: Vec<Option<Plane>> = sets
+                .iter()
+                .map(|s| {
+                    let pts: Vec<nalgebra::Point3<f64>> = s.points.iter().flatten().copied().collect();
+                    crate::observation::table_in_camera(&pts, 0.015, 60f64.to_radians())
+                })
+                .collect();
+            let tb = table.normal.into_inner();
+            let c2b = obs.camera_to_base;
+            let n_cam = c2b.rotation.inverse() * tb;
+            let live_table = Plane { normal: nalgebra::Unit::new_normalize(n_cam), offset: table.offset - tb.dot(&c2b.translation.vector) };
+            geometric::imitate_on_tables(&demos, &lp, &geometric::Tables { demos: demo_tables, live: live_table }, &cfg.geometric)?
+        }
         Method::Kat => {
             let llm = cfg.llm.as_ref().ok_or(ImitateError::Kat(kat::KatError::NoServer))?;
             // Predicted points are checked against the same box safety checks the grip site in.
@@ -322,46 +378,67 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
         .zip(&closed)
         .map(|(g, &c)| GripperPose { pose: obs.camera_to_base * g.pose, opening: 1.0 - c })
         .collect();
+    let robot = models.robot();
+    let wipe = retrieval.primitive.as_deref() == Some("wipe");
+    let in_base = if wipe { crate::gripper::point_down(&in_base, &table.normal.into_inner(), crate::safety::CLOSED_FINGERTIP_REACH_M) } else { in_base };
+    // The 2F-85 is symmetric under a half turn about its approach axis: take the equivalent
+    // orientation nearer the wrist's now, so IK need not turn the wrist round.
+    let (mut in_base, turned) = crate::gripper::nearer_half_turn(&in_base, &robot.forward(&cfg.start).rotation);
+    // The trajectory sits on the live table (see safety::fit_to_table): raised when the
+    // demonstrations went under it, and for wiping (contact along the table) snapped onto it.
+    let margin = cfg.table_margin.unwrap_or(if interaction == Interaction::Grasp { 0.02 } else { 0.005 });
+    let target = if wipe { cfg.wipe_depth } else { margin + 0.002 };
+    let table_fit = crate::safety::fit_to_table(&mut in_base, &table, target, wipe, cfg.max_table_shift);
+    // Contact motions (press, push, wipe) also get each pose that is still under the table laid
+    // onto it (safety::clamp_to_table); a grasp that no bounded shift lifts off the table is
+    // left for safety to refuse, as a wrong fit it is.
+    let clamped = if interaction == Interaction::Grasp { 0 } else { crate::safety::clamp_to_table(&mut in_base, &table, target) };
     let dense = densify_gripper_path(&in_base, cfg.max_step_m, cfg.max_step_rad);
     let dense_closed: Vec<f64> = dense.iter().map(|g| if g.opening < 0.5 { 1.0 } else { 0.0 }).collect();
-    timer.done("gripper", format!("{interaction:?}: {} poses → {} waypoints", mapped.len(), dense.len()));
+    timer.done(
+        "gripper",
+        format!(
+            "{interaction:?}: {} poses → {} waypoints{}; lowest point {:.3} m above the table, moved {:+.3} m{}, {clamped} poses raised onto it",
+            mapped.len(),
+            dense.len(),
+            if turned { " (half turn about the approach axis)" } else { "" },
+            table_fit.lowest_before_m,
+            table_fit.shift_m,
+            if table_fit.exceeded { format!(" (needed more than the {:.2} m bound)", cfg.max_table_shift) } else { String::new() }
+        ),
+    );
 
-    // 5. IK: an approach from the start configuration to the first pose (a straight grip-site
-    // line when IK can follow it, else a joint-space move), then the path.
-    let robot = models.robot();
+    // 5. IK: a joint-space move from the start configuration to a pre-approach pose above the
+    // first one (clear of the table), a straight line down to it, then the trajectory; the
+    // first pose's IK branches are tried nearest-first until the whole path is continuous.
     let planner = Planner::new(robot, cfg.ik.clone());
-    let targets: Vec<Pose> = dense.iter().map(|g| g.pose).collect();
-    let here = GripperPose { pose: robot.forward(&cfg.start), opening: dense[0].opening };
-    let line: Vec<Pose> = densify_gripper_path(&[here, dense[0]], cfg.max_step_m * 2.0, cfg.max_step_rad * 2.0).iter().map(|g| g.pose).collect();
-    let straight = planner.solve_path(&line[1..], &cfg.start);
-    let approach: Vec<Joints> = if straight.solutions.iter().all(|s| s.is_ok()) {
-        // The last one reaches the first target: the path starts there.
-        straight.solutions[..straight.solutions.len() - 1].iter().filter_map(|s| s.as_ref().ok().copied()).collect()
-    } else {
-        let first = planner.solve(&targets[0], &cfg.start).map_err(|e| ExecError::Ik(format!("first waypoint: {e}")))?;
-        joint_interpolation(&cfg.start, &first, 0.1)
-    };
-    let seed = approach.last().copied().unwrap_or(cfg.start);
+    let lift = table.normal.into_inner() * cfg.approach_height;
+    let mut above = dense[0];
+    above.pose.translation.vector += lift;
+    let line = densify_gripper_path(&[above, dense[0]], cfg.max_step_m, cfg.max_step_rad);
+    let lead = line.len() - 1;
+    let targets: Vec<Pose> = line[..lead].iter().chain(&dense).map(|g| g.pose).collect();
+    let (q_above, rest) = planner.solve_trajectory(&targets, &cfg.start, 8).map_err(|e| ExecError::Ik(format!("pre-approach pose: {e}")))?;
+    let approach: Vec<Joints> = joint_interpolation(&cfg.start, &q_above, 0.1);
     let mut path = JointPath { targets: approach.iter().map(|q| robot.forward(q)).collect(), solutions: approach.iter().map(|q| Ok(*q)).collect() };
-    let rest = planner.solve_path(&targets, &seed);
     let failed = rest.solutions.iter().filter(|s| s.is_err()).count();
     path.targets.extend(rest.targets);
     path.solutions.extend(rest.solutions);
-    let mut all_closed = vec![dense_closed[0]; approach.len()];
+    let mut all_closed = vec![dense_closed[0]; approach.len() + lead];
     all_closed.extend(&dense_closed);
-    timer.done("IK", format!("{} waypoints ({} approach), {failed} without a solution", path.solutions.len(), approach.len()));
+    timer.done("IK", format!("{} waypoints ({} approach), {failed} without a solution", path.solutions.len(), approach.len() + lead));
 
     // 6. Safety, then timing per gripper segment.
-    let table = match cfg.table_height {
-        Some(h) => Plane::horizontal(h),
-        None => obs.table_plane(&TableParams::default())?,
-    };
-    let margin = cfg.table_margin.unwrap_or(if interaction == Interaction::Grasp { 0.02 } else { 0.005 });
     let limits = SafetyLimits { table_margin: margin, ..SafetyLimits::sawyer(table) };
     let unsafe_ = |violation: SafetyViolation| ExecError::Safety { violation, normal: [table.normal.x, table.normal.y, table.normal.z], offset: table.offset };
     let joints = check_path(robot, &path, &cfg.start, &limits).map_err(unsafe_)?;
     let timing = TimingLimits::from_robot(robot, cfg.velocity_scale, cfg.acceleration);
-    let plan = timed_plan(command, interaction, &joints, &all_closed, &timing, cfg)?;
+    let mut plan = timed_plan(command, interaction, &joints, &all_closed, &timing, cfg)?;
+    // The spline through waypoints next to a joint limit can overshoot it by a milliradian or
+    // two between knots (the waypoints themselves are checked above): keep the samples inside.
+    for s in plan.joints.iter_mut() {
+        s.q = robot.clamp(&s.q);
+    }
     plan.validate(robot).map_err(|e| ExecError::Timing(e.to_string()))?;
     timer.done("safety", format!("{} waypoints pass (table margin {margin:.3} m); {:.2} s plan", joints.len(), plan.duration()));
 
