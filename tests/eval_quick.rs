@@ -82,7 +82,8 @@ fn tiny_run_writes_finite_metrics_and_floors_can_fail() {
     assert_eq!(sc["new_tasks"]["tasks"][0]["task"], "pick_up_phone");
     // Stage speed, latency and memory.
     assert!(r["build_stages"].as_array().is_some_and(|s| s.iter().any(|st| st["stage"] == "hands")), "{}", r["build_stages"]);
-    assert!(ex["latency"].as_array().is_some_and(|l| l.iter().any(|s| s["step"] == "retrieve")), "{}", ex["latency"]);
+    // rpx-exec prints `models` and `observe` before any step that can fail on this index.
+    assert!(ex["latency"].as_array().is_some_and(|l| l.iter().any(|s| s["step"] == "observe" && s["seconds"]["n"].as_u64() >= Some(3))), "{}", ex["latency"]);
     assert!(finite(&r, "/memory/build_mb") > 1.0);
     // One demo: keypoint consistency says why it has no spread; the hard commands of the task ran.
     assert!(r["keypoint_consistency"][0]["error"].as_str().is_some_and(|e| e.contains("two")), "{}", r["keypoint_consistency"]);
