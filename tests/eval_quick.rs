@@ -85,8 +85,14 @@ fn tiny_run_writes_finite_metrics_and_floors_can_fail() {
     // rpx-exec prints `models` and `observe` before any step that can fail on this index.
     assert!(ex["latency"].as_array().is_some_and(|l| l.iter().any(|s| s["step"] == "observe" && s["seconds"]["n"].as_u64() >= Some(3))), "{}", ex["latency"]);
     assert!(finite(&r, "/memory/build_mb") > 1.0);
-    // One demo: keypoint consistency says why it has no spread; the hard commands of the task ran.
-    assert!(r["keypoint_consistency"][0]["error"].as_str().is_some_and(|e| e.contains("two")), "{}", r["keypoint_consistency"]);
+    // One demo (one clip, unless the clip stage splits it): keypoint consistency says why it has
+    // no spread, or gives one; the hard commands of the task ran.
+    let kc = &r["keypoint_consistency"][0];
+    if kc["clips"].as_array().map_or(0, Vec::len) < 2 {
+        assert!(kc["error"].as_str().is_some_and(|e| e.contains("two")), "{kc}");
+    } else {
+        assert!(kc["spread"].is_object() || kc["error"].is_string(), "{kc}");
+    }
     assert!(r["hard_language"].as_array().is_some_and(|h| h.iter().any(|l| l["task"] == "grasp_can")));
     assert!(out.join("success_vs_z.png").exists());
     assert!(out.join("ate_per_clip.png").exists() && out.join("hand_error_over_time.png").exists());
