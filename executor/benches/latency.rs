@@ -80,5 +80,5 @@ fn main() {
     sorted.sort_by(|a, b| a.total_cmp(b));
     let rank = ((0.95 * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
     println!("\nwarm total p95 (nearest rank over {} runs): {:.3} s (goal: < 1 s)", sorted.len(), sorted[rank - 1]);
-    println!("\ncold = first run, including loading the DINO model at the index's input size inside `keypoints`.");
+    println!("\ncold = first run, including loading the DINO model at the index's input size inside `describe`.");
 }
