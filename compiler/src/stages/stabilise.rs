@@ -71,7 +71,7 @@ static PARAMS: &[ParamSpec] = &[
     ParamSpec { name: "icp_max_dist_m", kind: ParamKind::Float, default: "0.1", doc: "ICP: association gate of the first iteration (must exceed the image-based estimate's error)" },
     ParamSpec { name: "icp_min_dist_m", kind: ParamKind::Float, default: "0.01", doc: "ICP: the gate halves every iteration down to this" },
     ParamSpec { name: "icp_min_overlap", kind: ParamKind::Float, default: "0.2", doc: "ICP: a fit explaining less of the frame than this is not used (the image-based pose stays)" },
-    ParamSpec { name: "icp_keyframe_overlap", kind: ParamKind::Float, default: "0.5", doc: "ICP: below this overlap with the reference, the frame becomes the new ICP reference" },
+    ParamSpec { name: "icp_keyframe_overlap", kind: ParamKind::Float, default: "0.2", doc: "ICP: below this overlap with the reference, the frame becomes the new ICP reference (at or below icp_min_overlap: the clip's first frame stays the reference, which measured best: every switch adds the new reference's error)" },
 ];
 
 /// Settings of [`Stabiliser`].
@@ -118,7 +118,7 @@ impl Default for StabiliseParams {
             icp: Some(IcpParams::default()),
             icp_points: 20000,
             icp_min_overlap: 0.2,
-            icp_keyframe_overlap: 0.5,
+            icp_keyframe_overlap: 0.2,
         }
     }
 }
