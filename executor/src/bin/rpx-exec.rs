@@ -129,6 +129,10 @@ struct Cli {
     /// live depth.
     #[arg(long, allow_negative_numbers = true)]
     table_height: Option<f64>,
+    /// Clearance the gripper keeps above the table (m); default 0.02 for grasps, 0.005 for
+    /// press/push/wipe, which touch it.
+    #[arg(long)]
+    table_margin: Option<f64>,
     /// Write the checked plan here as JSON (dry-run; with sim, too, before running it).
     #[arg(long)]
     plan_out: Option<PathBuf>,
@@ -227,6 +231,7 @@ fn run(cli: Cli) -> Result<()> {
         InteractionKind::Push => Interaction::Push,
     });
     cfg.table_height = cli.table_height;
+    cfg.table_margin = cli.table_margin;
     cfg.kat.steps = cli.kat_steps;
     cfg.kat.max_tries = cli.kat_tries;
     cfg.kat.augment = cli.kat_augment;
