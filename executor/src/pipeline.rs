@@ -96,6 +96,9 @@ pub struct Config {
     pub max_step_rad: f64,
     /// Largest shift along the table normal that puts a trajectory onto the live table, m.
     pub max_table_shift: f64,
+    /// Leading and trailing hand poses more than this under the live table are dropped
+    /// (the hand entering and leaving the view from below the table's edge), metres.
+    pub under_table_trim: f64,
     /// Wiping: the lowest gripper point's height above the table (negative: into it), m.
     pub wipe_depth: f64,
     /// Height of the pre-approach pose above the first pose, metres.
@@ -125,6 +128,7 @@ impl Default for Config {
             max_step_m: 0.01,
             max_step_rad: 0.05,
             max_table_shift: 0.12,
+            under_table_trim: 0.02,
             wipe_depth: -0.0005,
             approach_height: 0.10,
         }
@@ -373,11 +377,14 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
     };
     let mapped = hands_to_gripper(&imitation.hands, interaction, &cfg.gripper).map_err(|e| ExecError::Gripper(e.to_string()))?;
     let closed = closure(&mapped, interaction);
-    let in_base: Vec<GripperPose> = mapped
+    let mut in_base: Vec<GripperPose> = mapped
         .iter()
         .zip(&closed)
         .map(|(g, &c)| GripperPose { pose: obs.camera_to_base * g.pose, opening: 1.0 - c })
         .collect();
+    // The person's hand comes into view and leaves it from below the table's edge: that part is
+    // not the task, and the robot's own approach replaces it (safety::trim_under_table).
+    let (trimmed_start, trimmed_end) = crate::safety::trim_under_table(&mut in_base, &table, cfg.under_table_trim);
     let robot = models.robot();
     let wipe = retrieval.primitive.as_deref() == Some("wipe");
     let in_base = if wipe { crate::gripper::point_down(&in_base, &table.normal.into_inner(), crate::safety::CLOSED_FINGERTIP_REACH_M) } else { in_base };
@@ -398,8 +405,8 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
     timer.done(
         "gripper",
         format!(
-            "{interaction:?}: {} poses → {} waypoints{}; lowest point {:.3} m above the table, moved {:+.3} m{}, {clamped} poses raised onto it",
-            mapped.len(),
+            "{interaction:?}: {} poses ({trimmed_start} at the start and {trimmed_end} at the end under the table dropped) → {} waypoints{}; lowest point {:.3} m above the table, moved {:+.3} m{}, {clamped} poses raised onto it",
+            in_base.len(),
             dense.len(),
             if turned { " (half turn about the approach axis)" } else { "" },
             table_fit.lowest_before_m,

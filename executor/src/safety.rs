@@ -229,6 +229,34 @@ pub fn fit_to_table(poses: &mut [crate::gripper::GripperPose], table: &Plane, ta
     TableFit { lowest_before_m: lowest, shift_m: shift, exceeded: false }
 }
 
+/// Drop the leading and trailing poses whose lowest gripper point ([`lowest_gripper_height`]) is
+/// more than `tolerance` under `table`, and return how many went from the start and the end. In
+/// a clip from a person's chest camera the hand enters and leaves the view from below the
+/// table's edge (clips start where the hand appears): a path no arm over the table can follow,
+/// and not part of the task; the robot's own approach replaces it. Poses in between are kept as
+/// they are, and a trajectory that is under the table throughout is left whole for
+/// [`fit_to_table`] and the safety check to judge.
+///
+/// ```
+/// use rpx_core::geometry::{Plane, Pose};
+/// use rpx_executor::{gripper::GripperPose, safety::trim_under_table};
+/// let at = |z: f64| GripperPose { pose: Pose::translation(0.6, 0.0, z), opening: 1.0 };
+/// let table = Plane::horizontal(0.0);
+/// let mut path = vec![at(-0.15), at(-0.05), at(0.05), at(0.02), at(0.06), at(-0.12)];
+/// assert_eq!(trim_under_table(&mut path, &table, 0.02), (2, 1));
+/// assert_eq!(path.len(), 3);
+/// ```
+pub fn trim_under_table(poses: &mut Vec<crate::gripper::GripperPose>, table: &Plane, tolerance: f64) -> (usize, usize) {
+    let over = |g: &crate::gripper::GripperPose| lowest_gripper_height(g, table) >= -tolerance;
+    let (Some(first), Some(last)) = (poses.iter().position(over), poses.iter().rposition(over)) else {
+        return (0, 0);
+    };
+    let dropped = (first, poses.len() - 1 - last);
+    poses.truncate(last + 1);
+    poses.drain(..first);
+    dropped
+}
+
 /// Raise each pose whose lowest gripper point ([`lowest_gripper_height`]) is below `target`
 /// above the table just enough to reach it (along the table normal); returns how many were
 /// raised. After [`fit_to_table`], this is for trajectories whose shape, not just their height,
