@@ -179,6 +179,20 @@ pub fn rank<'a>(query: &[f32], rows: impl Iterator<Item = &'a [f32]>, params: &R
     all
 }
 
+/// Every clip's caption cosine to the embedded command, best first, after checking that the
+/// index's embeddings fit the query and that it holds a demonstration where one is required.
+fn caption_cosines(index: &Index, query: &[f32], params: &RetrievalParams) -> Result<Vec<(usize, f32)>, RetrieveError> {
+    let clips = index.clips();
+    let emb = index.f32_array("embeddings")?;
+    if emb.shape.len() != 2 || emb.shape[0] as usize != clips.len() || emb.shape[1] as usize != query.len() {
+        return Err(RetrieveError::Shape { shape: emb.shape.clone(), clips: clips.len(), dim: query.len() });
+    }
+    if params.require_demonstration && !clips.iter().any(has_demonstration) {
+        return Err(RetrieveError::NoDemonstrations);
+    }
+    Ok(cosines(query, emb.as_slice().chunks_exact(query.len())))
+}
+
 /// Every row's cosine to `query`, best first (NaN rows last).
 fn cosines<'a>(query: &[f32], rows: impl Iterator<Item = &'a [f32]>) -> Vec<(usize, f32)> {
     let qn = norm(query).max(f32::MIN_POSITIVE);
@@ -317,19 +331,11 @@ fn record(clips: &[ClipRecord], row: usize, score: f32, caption_score: f32, visu
 /// frame's patch descriptors — by sight (module docs).
 pub fn retrieve_embedded_with_view(index: &Index, command: &str, query: &[f32], params: &RetrievalParams, live: Option<&PatchSet>) -> Result<Retrieval, RetrieveError> {
     let clips = index.clips();
-    let emb = index.f32_array("embeddings")?;
-    if emb.shape.len() != 2 || emb.shape[0] as usize != clips.len() || emb.shape[1] as usize != query.len() {
-        return Err(RetrieveError::Shape { shape: emb.shape.clone(), clips: clips.len(), dim: query.len() });
-    }
-    if params.require_demonstration && !clips.iter().any(has_demonstration) {
-        return Err(RetrieveError::NoDemonstrations);
-    }
+    let all = caption_cosines(index, query, params)?;
     let verb = if params.by_primitive { command_primitive(command) } else { None };
     let Some(primitive) = verb else {
         return retrieve_embedded(index, command, query, params);
     };
-    let dim = query.len();
-    let all = cosines(query, emb.as_slice().chunks_exact(dim));
     let usable = |row: usize| !params.require_demonstration || has_demonstration(&clips[row]);
     let of_primitive: Vec<(usize, f32)> =
         all.iter().copied().filter(|&(row, _)| usable(row) && clips[row].primitive.as_deref().is_some_and(|p| p.trim().eq_ignore_ascii_case(primitive))).collect();
@@ -372,15 +378,7 @@ pub fn retrieve_embedded_with_view(index: &Index, command: &str, query: &[f32], 
 /// Retrieve the clips for an already embedded command by the caption cosine alone.
 pub fn retrieve_embedded(index: &Index, command: &str, query: &[f32], params: &RetrievalParams) -> Result<Retrieval, RetrieveError> {
     let clips = index.clips();
-    let emb = index.f32_array("embeddings")?;
-    if emb.shape.len() != 2 || emb.shape[0] as usize != clips.len() || emb.shape[1] as usize != query.len() {
-        return Err(RetrieveError::Shape { shape: emb.shape.clone(), clips: clips.len(), dim: query.len() });
-    }
-    if params.require_demonstration && !clips.iter().any(has_demonstration) {
-        return Err(RetrieveError::NoDemonstrations);
-    }
-    let dim = query.len();
-    let all = cosines(query, emb.as_slice().chunks_exact(dim));
+    let all = caption_cosines(index, query, params)?;
     let usable = |row: usize| !params.require_demonstration || has_demonstration(&clips[row]);
     let best = all.iter().find(|(row, _)| usable(*row)).map_or(f32::NEG_INFINITY, |(_, s)| *s);
     let floor = params.threshold.max(best - params.relative_margin);

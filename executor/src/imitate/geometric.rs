@@ -243,19 +243,7 @@ fn fit_demo(d: &Demonstration, live: &LivePoints, params: &GeometricParams) -> D
         weight: 0.0,
         rejected: None,
     };
-    // (demo point, live point, weight = relevance × live match quality)
-    let pairs: Vec<(Point3<f64>, Point3<f64>, f64)> = d
-        .keypoints
-        .iter()
-        .zip(&live.points)
-        .zip(&live.weights)
-        .filter_map(|((a, b), &w)| Some(((*a)?, (*b)?, w)).filter(|_| w > 0.0))
-        .map(|(a, b, w)| {
-            let near = d.hands.iter().flat_map(|h| FINGERTIPS.map(|j| (h.point(j) - a).norm())).fold(f64::INFINITY, f64::min);
-            let sigma = params.relevance_sigma.max(1e-6);
-            (a, b, w * (-(near / sigma).powi(2)).exp().max(MIN_RELEVANCE))
-        })
-        .collect();
+    let pairs = relevant_pairs(d, live, params);
     fit.pairs = pairs.len();
     fit.used = pairs.iter().filter(|p| p.2 >= 0.1).count();
     if pairs.len() < 3 {
