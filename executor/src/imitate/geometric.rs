@@ -231,18 +231,7 @@ const FINGERTIPS: [HandJoint; 5] = [HandJoint::ThumbTip, HandJoint::IndexTip, Ha
 const MIN_RELEVANCE: f64 = 1e-3;
 
 fn fit_demo(d: &Demonstration, live: &LivePoints, params: &GeometricParams) -> DemoFit {
-    let mut fit = DemoFit {
-        label: d.label.clone(),
-        transform: None,
-        pairs: 0,
-        used: 0,
-        inliers: 0,
-        rms_m: f64::INFINITY,
-        rotation_from_scene: false,
-        disagreement_m: 0.0,
-        weight: 0.0,
-        rejected: None,
-    };
+    let mut fit = DemoFit::unfitted(&d.label, false);
     let pairs = relevant_pairs(d, live, params);
     fit.pairs = pairs.len();
     fit.used = pairs.iter().filter(|p| p.2 >= 0.1).count();
@@ -290,18 +279,7 @@ fn fit_demo(d: &Demonstration, live: &LivePoints, params: &GeometricParams) -> D
 /// consensus (inlier distance `table_inlier_threshold`) of the relevant keypoint pairs' in-plane
 /// displacements, refined as the weighted mean over its inliers (see [`imitate_on_tables`]).
 pub fn table_aligned_fit(d: &Demonstration, demo_table: &Plane, live_table: &Plane, live: &LivePoints, params: &GeometricParams) -> DemoFit {
-    let mut fit = DemoFit {
-        label: d.label.clone(),
-        transform: None,
-        pairs: 0,
-        used: 0,
-        inliers: 0,
-        rms_m: f64::INFINITY,
-        rotation_from_scene: true,
-        disagreement_m: 0.0,
-        weight: 0.0,
-        rejected: None,
-    };
+    let mut fit = DemoFit::unfitted(&d.label, true);
     let frame = |n: &Vector3<f64>| -> Option<Rotation3<f64>> {
         let z = Vector3::z();
         let f = (z - n * n.dot(&z)).try_normalize(1e-6)?;

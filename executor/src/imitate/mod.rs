@@ -92,6 +92,13 @@ pub struct DemoFit {
     pub rejected: Option<String>,
 }
 
+impl DemoFit {
+    /// A demonstration not fitted (yet): no transform, infinite residual, no weight.
+    pub fn unfitted(label: &str, rotation_from_scene: bool) -> Self {
+        Self { label: label.to_string(), transform: None, pairs: 0, used: 0, inliers: 0, rms_m: f64::INFINITY, rotation_from_scene, disagreement_m: 0.0, weight: 0.0, rejected: None }
+    }
+}
+
 /// The imitated trajectory.
 #[derive(Debug, Clone)]
 pub struct Imitation {
