@@ -453,7 +453,7 @@ fn short(clip: &str, task: &Option<String>) -> String {
 mod tests {
     use super::*;
     use crate::experiments::{ConfigRun, ExecSpec};
-    use crate::run::{Episode, Execution, Machine, MemoryPeaks, RecordingInfo, RunConfig, TaskExecution, Timings};
+    use crate::run::{Episode, Execution, Machine, RunConfig, TaskExecution};
 
     fn run(name: &str, rows: &[(&str, &[bool])]) -> ConfigRun {
         let spec = ExecSpec { name: name.into(), description: format!("{name} config"), imitate: "geometric".into(), z: 10, index: "ix".into(), dataset: "synthetic".into(), env: vec![] };
@@ -470,20 +470,8 @@ mod tests {
 
     fn results(configs: Vec<ConfigRun>) -> Results {
         Results {
-            format: 2,
-            config: RunConfig::quick(1),
-            machine: Machine { cpu: "cpu".into(), logical_cpus: 2, source: "abc".into() },
-            recording: RecordingInfo::default(),
-            timings: Timings::default(),
-            stage_errors: vec![],
-            metrics: None,
-            build_stages: vec![],
-            memory: MemoryPeaks::default(),
-            keypoint_consistency: vec![],
-            hard_language: vec![],
-            oracle: None,
             execution: Execution { configs, ..Default::default() },
-            floors: vec![],
+            ..Results::empty(RunConfig::quick(1), Machine { cpu: "cpu".into(), logical_cpus: 2, source: "abc".into() })
         }
     }
 

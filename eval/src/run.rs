@@ -269,6 +269,28 @@ pub struct Results {
     pub floors: Vec<Checked>,
 }
 
+impl Results {
+    /// A run that has measured nothing yet.
+    pub fn empty(config: RunConfig, machine: Machine) -> Self {
+        Self {
+            format: 2,
+            config,
+            machine,
+            recording: RecordingInfo::default(),
+            timings: Timings::default(),
+            stage_errors: vec![],
+            metrics: None,
+            build_stages: vec![],
+            memory: MemoryPeaks::default(),
+            keypoint_consistency: vec![],
+            hard_language: vec![],
+            oracle: None,
+            execution: Execution::default(),
+            floors: vec![],
+        }
+    }
+}
+
 /// Why a run could not even start or produce results.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
@@ -344,22 +366,7 @@ pub fn run(cfg: &RunConfig, work: Option<&Path>) -> Result<Results, RunError> {
     };
     let io = |what: String| move |e| RunError::Io { what, source: e };
     std::fs::create_dir_all(dir.join("recordings")).map_err(io(format!("creating {}", dir.display())))?;
-    let mut results = Results {
-        format: 2,
-        config: cfg.clone(),
-        machine: Machine::detect(),
-        recording: RecordingInfo::default(),
-        timings: Timings::default(),
-        stage_errors: vec![],
-        metrics: None,
-        build_stages: vec![],
-        memory: MemoryPeaks::default(),
-        keypoint_consistency: vec![],
-        hard_language: vec![],
-        oracle: None,
-        execution: Execution::default(),
-        floors: vec![],
-    };
+    let mut results = Results::empty(cfg.clone(), Machine::detect());
 
     // 1. The synthetic long recording.
     let rec = dir.join("recordings/long.mcap");
