@@ -91,7 +91,8 @@ fn tiny_run_writes_finite_metrics_and_floors_can_fail() {
     if kc["clips"].as_array().map_or(0, Vec::len) < 2 {
         assert!(kc["error"].as_str().is_some_and(|e| e.contains("two")), "{kc}");
     } else {
-        assert!(kc["spread"].is_object() || kc["error"].is_string(), "{kc}");
+        // Two clips of the same demo: their keypoints have a spread to report.
+        assert!(kc["spread"].is_object(), "{kc}");
     }
     assert!(r["hard_language"].as_array().is_some_and(|h| h.iter().any(|l| l["task"] == "grasp_can")));
     assert!(out.join("success_vs_z.png").exists());
