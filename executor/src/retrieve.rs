@@ -334,7 +334,7 @@ pub fn retrieve_embedded_with_view(index: &Index, command: &str, query: &[f32], 
     let all = caption_cosines(index, query, params)?;
     let verb = if params.by_primitive { command_primitive(command) } else { None };
     let Some(primitive) = verb else {
-        return retrieve_embedded(index, command, query, params);
+        return by_caption(index, command, params, all);
     };
     let usable = |row: usize| !params.require_demonstration || has_demonstration(&clips[row]);
     let of_primitive: Vec<(usize, f32)> =
@@ -377,8 +377,12 @@ pub fn retrieve_embedded_with_view(index: &Index, command: &str, query: &[f32], 
 
 /// Retrieve the clips for an already embedded command by the caption cosine alone.
 pub fn retrieve_embedded(index: &Index, command: &str, query: &[f32], params: &RetrievalParams) -> Result<Retrieval, RetrieveError> {
+    by_caption(index, command, params, caption_cosines(index, query, params)?)
+}
+
+/// The caption-threshold retrieval over `all` (every clip's caption cosine, best first).
+fn by_caption(index: &Index, command: &str, params: &RetrievalParams, all: Vec<(usize, f32)>) -> Result<Retrieval, RetrieveError> {
     let clips = index.clips();
-    let all = caption_cosines(index, query, params)?;
     let usable = |row: usize| !params.require_demonstration || has_demonstration(&clips[row]);
     let best = all.iter().find(|(row, _)| usable(*row)).map_or(f32::NEG_INFINITY, |(_, s)| *s);
     let floor = params.threshold.max(best - params.relative_margin);
