@@ -28,6 +28,7 @@ PYTHON="${RPX_PYTHON:-python3}"
 APT_PACKAGES=(
     opencv-doc        # real test photos (handSrc.jpg, rubberwhale1/2.png)
     pkg-config
+    g++               # llama.cpp's C++ build in setup/llm.sh (cmake and ninja come from setup/llm-build.lock)
     python3-venv      # for Debian's python3; pyenv's has venv built in
     socat             # pty pairs for the Robotiq Modbus RTU tests (tests/robot_robotiq.rs)
     ros-core          # rosmaster/roscore (ROS 1) for the Intera tests (robot/tests/intera_ros.rs, tests/executor_intera.rs)
