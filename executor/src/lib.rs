@@ -15,7 +15,8 @@
 //!   over ROS 1 with the Robotiq 2F-85 over Modbus RTU).
 //!
 //! Also: [`observation`] (the live RGB-D frame and its calibration), [`calibration`] (the
-//! camera-to-base transform from a TOML file) and, with the `sim` feature,
+//! camera-to-base transform from a TOML file), [`viz`] (the plan's geometry and, with the `rrd`
+//! feature, a Rerun recording of it: `rpx-exec --rrd`) and, with the `sim` feature,
 //! [`sim_demos`] (skill indexes synthesised from the simulated world for tests and benchmarks).
 //!
 //! ```no_run
@@ -39,5 +40,6 @@ pub mod plan;
 pub mod retrieve;
 pub mod safety;
 pub mod sawyer;
+pub mod viz;
 #[cfg(feature = "sim")]
 pub mod sim_demos;

@@ -223,6 +223,9 @@ pub struct Planned {
     pub waypoints: usize,
     pub plan: MotionPlan,
     pub steps: Vec<Step>,
+    /// The geometry behind the plan (demonstrations aligned, imitated hand, gripper poses), for
+    /// `--rrd` recordings and reports ([`crate::viz`]).
+    pub scene: crate::viz::PlanScene,
 }
 
 /// The interaction a caption primitive asks for: grasping verbs → grasp; pressing → press;
@@ -449,7 +452,9 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
     plan.validate(robot).map_err(|e| ExecError::Timing(e.to_string()))?;
     timer.done("safety", format!("{} waypoints pass (table margin {margin:.3} m); {:.2} s plan", joints.len(), plan.duration()));
 
+    let scene = crate::viz::PlanScene::new(&demos, &imitation.fits, &imitation.hands, &imitation.times_s, &in_base);
     Ok(Planned {
+        scene,
         keypoint_patches: common.reference.clone(),
         keypoint_support: common.support.clone(),
         live_keypoints: live,

@@ -6,6 +6,7 @@
 //! rpx-exec --index index --backend intera --observation obs.mcap --gripper-port /dev/ttyUSB0 \
 //!     --speed-scale 0.3 --execute "grasp the can"     # the real Sawyer (ROS_MASTER_URI)
 //! rpx-exec --index index --backend dry-run --observation obs.mcap --plan-out plan.json "wipe the table"
+//! rpx-exec --index index --observation obs.mcap --rrd plan.rrd "grasp the can"   # then: rerun plan.rrd
 //! ```
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -23,7 +24,7 @@ use rpx_executor::pipeline::{plan_command, Config, Models, Step};
 enum BackendKind {
     /// The simulated Sawyer (rpx-sim): needs --scene; reports the task's success check.
     Sim,
-    /// Validate the plan and write it (--plan-out); nothing moves.
+    /// Validate the plan and write it (--plan-out, and a Rerun recording with --rrd); nothing moves.
     DryRun,
     /// The real Sawyer over ROS 1 (Intera) with the Robotiq 2F-85 over Modbus RTU. A dry run
     /// (validate, print, --plan-out) unless --execute is given.
@@ -136,6 +137,14 @@ struct Cli {
     /// Write the checked plan here as JSON (dry-run; with sim, too, before running it).
     #[arg(long)]
     plan_out: Option<PathBuf>,
+    /// Write a Rerun recording (.rrd; open it with `rerun FILE`) of the plan: the live RGB-D frame
+    /// with its intrinsics and camera pose, the live keypoints and each demo's first-frame ones,
+    /// the demos' hand paths after alignment, the predicted hand, the gripper poses, and the
+    /// robot's grip site and joint angles over the plan's time (entity paths:
+    /// `rpx_executor::viz`). Any backend: written once the plan passes safety, before the backend
+    /// runs it; when a step fails (no plan) nothing is written.
+    #[arg(long, value_name = "FILE")]
+    rrd: Option<PathBuf>,
     /// Also print the full report (retrieval, keypoints, fits, steps, outcome) as JSON on stdout.
     #[arg(long)]
     json: bool,
@@ -177,6 +186,10 @@ fn run(cli: Cli) -> Result<()> {
     }
     if cli.imitate == ImitateKind::Kat && cli.llm_url.as_deref().is_none_or(|u| u.trim().is_empty()) {
         bail!("--imitate kat needs --llm-url URL (or RPX_LLM_URL): an OpenAI-compatible chat-completions server, e.g. `python -m llama_cpp.server --model M.gguf --port 8000` and --llm-url http://127.0.0.1:8000");
+    }
+    #[cfg(not(feature = "rrd"))]
+    if cli.rrd.is_some() {
+        bail!("--rrd needs rpx-exec built with the `rrd` feature (Rerun)");
     }
     let index = Index::open(&cli.index, cli.dataset.as_deref()).with_context(|| format!("opening the skill index {}", cli.index.display()))?;
     let t_models = std::time::Instant::now();
@@ -258,6 +271,14 @@ fn run(cli: Cli) -> Result<()> {
             None => eprintln!("  demo {}: {} inliers of {} used, rms {:.4} m, weight {:.2}", f.label, f.inliers, f.used, f.rms_m, f.weight),
             Some(r) => eprintln!("  demo {}: rejected ({r})", f.label),
         }
+    }
+
+    #[cfg(feature = "rrd")]
+    if let Some(path) = &cli.rrd {
+        let t = std::time::Instant::now();
+        rpx_executor::viz::record_plan(path, &obs, &planned, models.robot()).with_context(|| format!("--rrd {}", path.display()))?;
+        let bytes = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+        print_step(&Step { name: "rrd", seconds: t.elapsed().as_secs_f64(), summary: format!("Rerun recording {} ({:.1} MB)", path.display(), bytes as f64 / 1e6) });
     }
 
     let t_exec = std::time::Instant::now();
