@@ -51,8 +51,8 @@ sed -n '1,60p' "$OUT/eval/report.md"
 step "5. rpx-exec on the compiled index (dry run: plan + safety, nothing moves)"
 "$SIM" observe --task grasp_can --seed 7 -o "$OUT/observation_can.mcap"
 if "$BIN/rpx-exec" --index "$OUT/eval-work/index" --dataset synthetic --backend dry-run \
-     --observation "$OUT/observation_can.mcap" --plan-out "$OUT/plan.json" "grasp the can"; then
-  echo "plan written to $OUT/plan.json"
+     --observation "$OUT/observation_can.mcap" --plan-out "$OUT/plan.json" --rrd "$OUT/plan.rrd" "grasp the can"; then
+  echo "plan written to $OUT/plan.json, its Rerun recording to $OUT/plan.rrd (rerun $OUT/plan.rrd)"
 else
   echo "   rpx-exec stopped before any motion (see its message above): the embedded pipeline does not"
   echo "   yet turn every synthetic demo into a safe plan (issue 6)."

@@ -2,7 +2,8 @@
 //! real DINO descriptors, oracle hand trajectories; see `rpx_executor::sim_demos`) and a live
 //! observation written by `rpx-sim observe`: the dry run writes a plan that passes safety and
 //! grasps where the live can is; unknown commands and unsafe demonstrations stop with a clear
-//! error, exit non-zero and write no plan; `--imitate kat` runs against a real llama.cpp server.
+//! error, exit non-zero and write no plan; `--rrd` writes a Rerun recording that decodes and holds
+//! the plan's entities; `--imitate kat` runs against a real llama.cpp server.
 mod executor_common;
 
 use std::path::{Path, PathBuf};
@@ -110,17 +111,98 @@ fn dry_run_writes_a_safe_plan_that_grasps_the_live_can() {
     assert!(report["check"]["success"].is_boolean(), "{report}");
 }
 
+/// `--rrd`: the dry run also writes a Rerun recording, which decodes (every message) and holds
+/// the live frame, the keypoints, each demonstration, the predicted hand, the gripper poses and
+/// one grip-site pose and joint-angle row per joint sample of the plan.
+#[test]
+fn dry_run_writes_a_rerun_recording_of_the_plan() {
+    let (dir, _) = fixture();
+    let plan_path = dir.path().join("rrd-plan.json");
+    let rrd = dir.path().join("plan.rrd");
+    let rrd_arg = rrd.to_str().unwrap();
+    let out = exec("cans", &["--rrd", rrd_arg, "--json"], "grasp the can", &plan_path);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "rpx-exec failed:\n{err}");
+    assert!(err.contains("rrd]") && err.contains("Rerun recording"), "the recording step is reported:\n{err}");
+    let bytes = std::fs::read(&rrd).expect("the .rrd file is written");
+    eprintln!("{}: {} bytes", rrd.display(), bytes.len());
+    assert_eq!(&bytes[..4], b"RRF2", "Rerun's file magic");
+    assert!(!dir.path().join("plan.rrd.tmp").exists(), "the temporary file is renamed into place");
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("--json report");
+    let plan: MotionPlan = serde_json::from_value(report["planned"]["plan"].clone()).unwrap();
+    let scene = &report["planned"]["scene"];
+    let demos = scene["demos"].as_array().unwrap().len();
+    let hand_poses = scene["predicted_hand"].as_array().unwrap().len();
+    assert!(demos >= 2 && hand_poses >= 2 && !scene["gripper_poses"].as_array().unwrap().is_empty(), "{scene}");
+
+    let rec = rpx_executor::viz::read_rrd(&rrd).expect("the recording decodes");
+    assert_eq!(rec.application_id.as_deref(), Some("rpx-exec"));
+    let names: Vec<&str> = rec.entities.keys().map(String::as_str).collect();
+    eprintln!("entities: {names:?}");
+    let entity = |path: &str| rec.entities.get(path).unwrap_or_else(|| panic!("no entity {path} in {names:?}"));
+    for path in [
+        "world",
+        "world/camera",
+        "world/keypoints/live",
+        "world/gripper/poses",
+        "world/gripper/path",
+        "world/hand/predicted/wrist",
+        "world/hand/predicted/index_tip",
+        "world/robot/grip_site_path",
+        "world/robot/arm",
+        "robot/gripper/closed",
+        "plan/summary",
+    ] {
+        assert!(entity(path).rows >= 1, "{path}");
+    }
+    let image = entity("world/camera/image");
+    assert!(image.components.iter().any(|c| c.starts_with("Pinhole:")) && image.components.iter().any(|c| c.starts_with("Image:")), "{:?}", image.components);
+    assert!(entity("world/camera/image/depth").components.iter().any(|c| c.starts_with("DepthImage:")));
+    assert!(entity("world/keypoints/live").components.contains("Points3D:positions"));
+    // Every retrieved demonstration, as recorded; the accepted ones also aligned onto the live scene.
+    for i in 0..demos {
+        assert!(entity(&format!("demos/{i}/keypoints")).components.contains("Points3D:positions"), "demo {i}");
+        assert!(entity(&format!("demos/{i}/index_tip")).components.contains("LineStrips3D:strips"), "demo {i}");
+    }
+    let fits = report["planned"]["fits"].as_array().unwrap();
+    for (i, f) in fits.iter().enumerate() {
+        if f["rejected"].is_null() {
+            assert!(entity(&format!("world/demos/{i}/index_tip")).rows == 1 && entity(&format!("world/keypoints/demos/{i}")).rows == 1, "demo {i}");
+        }
+    }
+    // One skeleton per imitated hand pose, one grip-site pose and joint-angle row per joint sample.
+    let skeleton = entity("world/hand/predicted/skeleton");
+    assert_eq!(skeleton.rows, hand_poses);
+    assert!(skeleton.timelines.contains("hand_pose"), "{:?}", skeleton.timelines);
+    let site = entity("world/robot/grip_site");
+    assert_eq!(site.rows, plan.joints.len());
+    assert!(site.timelines.contains("plan_time") && site.components.iter().any(|c| c.starts_with("Transform3D:")), "{site:?}");
+    for j in 0..7 {
+        let joint = entity(&format!("robot/joints/right_j{j}"));
+        assert_eq!(joint.rows, plan.joints.len(), "right_j{j}");
+        assert!(joint.components.contains("Scalars:scalars"), "{:?}", joint.components);
+    }
+    assert_eq!(entity("robot/gripper/closed").rows, plan.gripper.len());
+
+    // A cut-short file is not taken for a recording.
+    let cut = dir.path().join("cut.rrd");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    assert!(rpx_executor::viz::read_rrd(&cut).is_err(), "half a recording decodes");
+}
+
 #[test]
 fn unknown_command_is_a_clear_error_and_nothing_moves() {
     let (dir, _) = fixture();
     let plan_path = dir.path().join("juggle.json");
-    let out = exec("cans", &[], "juggle three balls", &plan_path);
+    let rrd = dir.path().join("juggle.rrd");
+    let out = exec("cans", &["--rrd", rrd.to_str().unwrap()], "juggle three balls", &plan_path);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{err}");
     assert!(err.contains("no clip matches \"juggle three balls\"") && err.contains("closest captions"), "{err}");
     assert!(err.contains("nothing was executed"), "{err}");
     assert!(!err.contains("keypoints]"), "no step after retrieval ran:\n{err}");
     assert!(!plan_path.exists(), "no plan may be written");
+    assert!(!rrd.exists() && !dir.path().join("juggle.rrd.tmp").exists(), "no recording without a plan");
 }
 
 #[test]

@@ -384,8 +384,8 @@ mod rrd {
         s
     }
 
-    /// Decode a recording (every message, so a truncated or corrupt file is an error) and list
-    /// its entities.
+    /// Decode a recording (every message, and its end-of-stream footer: a corrupt or cut-short
+    /// file is an error) and list its entities.
     pub fn read_rrd(path: &Path) -> Result<RrdContents, VizError> {
         use rerun::external::re_log_encoding::DecoderApp;
         use rerun::log::{Chunk, LogMsg};
@@ -393,7 +393,8 @@ mod rrd {
         let file = std::fs::File::open(path).map_err(|e| VizError::Io { path: path.to_path_buf(), msg: e.to_string() })?;
         let mut out = RrdContents::default();
         let mut messages = 0usize;
-        for msg in DecoderApp::decode_eager(std::io::BufReader::new(file)).map_err(|e| bad(e.to_string()))? {
+        let mut decoder = DecoderApp::decode_eager(std::io::BufReader::new(file)).map_err(|e| bad(e.to_string()))?;
+        for msg in decoder.by_ref() {
             messages += 1;
             match msg.map_err(|e| bad(e.to_string()))? {
                 LogMsg::SetStoreInfo(info) => out.application_id = Some(info.info.application_id().to_string()),
@@ -409,6 +410,11 @@ mod rrd {
         }
         if messages == 0 {
             return Err(bad("no messages".into()));
+        }
+        // The decoder stops quietly at the end of the bytes, even mid-stream; the footer the
+        // file sink writes when it is closed is what says the recording is whole.
+        if decoder.rrd_manifests().map_err(|e| bad(e.to_string()))?.is_empty() {
+            return Err(bad(format!("no end-of-stream footer after {messages} messages: the file was cut short or is still being written")));
         }
         Ok(out)
     }
