@@ -39,7 +39,8 @@ impl Floor {
 /// The floors of `rpx-eval quick` (and `make eval-quick`, seed 1). They are regression floors,
 /// set from what the quick run measured on 2026-12-14 (stabilise v4 with ICP, clips v2) with a
 /// margin, not targets: seed 1 gave clip F1 0.923, ATE 2.60 cm / 1.48° (RMS), hand error
-/// 2.25 cm (mean), primitive accuracy 0.625 (5 of 8 clips), retrieval precision 0.583. Issue 5's
+/// 2.25 cm (mean), primitive accuracy 0.625 (5 of 8 clips; 8 of 8 with captions v4, seeds 1–3,
+/// floor 0.75: two clips may slip), retrieval precision 0.583. Issue 5's
 /// targets (F1 ≥ 0.95, ATE ≤ 1 cm / 1°, hand ≤ 1.5 cm) are not met yet on these recordings:
 /// tighten these floors as the stages improve.
 pub fn quick_defaults() -> Vec<Floor> {
@@ -48,7 +49,7 @@ pub fn quick_defaults() -> Vec<Floor> {
         Floor::at_most("ate_cm", "/metrics/stabilisation/ate_cm/rms", 4.0),
         Floor::at_most("ate_deg", "/metrics/stabilisation/ate_deg/rms", 2.5),
         Floor::at_most("hand_mean_cm", "/metrics/hands/error_cm/mean", 3.0),
-        Floor::at_least("primitive_accuracy", "/metrics/captions/accuracy", 0.5),
+        Floor::at_least("primitive_accuracy", "/metrics/captions/accuracy", 0.75),
         Floor::at_least("retrieval_precision", "/metrics/retrieval/mean_precision", 0.45),
     ]
 }

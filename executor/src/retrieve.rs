@@ -19,9 +19,10 @@
 //! name the motion and a colour ("push the small black object", "press the blue button"), never
 //! the object, so "close the microwave" shares no words with its own clips. The command's verbs
 //! therefore name a motion primitive through a documented lexicon ([`command_primitive`]:
-//! close/shut/push/slide → push, turn on/off, switch, press → press, pick up/grasp/take →
-//! grasp, wipe/clean → wipe, open/pull → open, …). When they do and the index has clips of that
-//! primitive, those clips are the candidates, whatever their caption's cosine; each is scored by
+//! close/shut/push/slide → push, turn on/off ("turn the light on" too), switch, press → press,
+//! pick up/grasp/take → grasp, wipe/clean → wipe, open/pull → open, …). When they do and the
+//! index has clips of that primitive, those clips are the candidates, whatever their caption's
+//! cosine; each is scored by
 //! sight against the live frame ([`visual_match`]: the mean best-match cosine of the clip's
 //! first-frame DINO patches near the demonstrated fingertips — what the hand acts on — among
 //! the live frame's patches; the object must be in view) and the score is
@@ -252,18 +253,36 @@ pub const VERB_LEXICON: &[(&str, &str)] = &[
     ("turn", "rotate"),
 ];
 
-/// The primitive a command's verbs name ([`VERB_LEXICON`]), if any.
+/// Phrasal verbs whose particle may come after the object ("turn the light on"): (verb,
+/// particle, primitive). They count only when the particle ends the clause, so that "turn the
+/// knob on the stove" (a preposition) stays a rotation.
+pub const SPLIT_VERBS: &[(&str, &str, &str)] = &[("turn", "on", "press"), ("turn", "off", "press"), ("switch", "on", "press"), ("switch", "off", "press")];
+
+/// Words after which a particle still ends its clause.
+const CLAUSE_END: &[&str] = &["and", "then", "please", "now"];
+
+/// The primitive a command's verbs name ([`VERB_LEXICON`], [`SPLIT_VERBS`]), if any.
 ///
 /// ```
 /// use rpx_executor::retrieve::command_primitive;
 /// assert_eq!(command_primitive("Close the microwave"), Some("push"));
 /// assert_eq!(command_primitive("turn on the light"), Some("press"));
+/// assert_eq!(command_primitive("turn the light on"), Some("press"));
 /// assert_eq!(command_primitive("wipe the marker off the table"), Some("wipe"));
 /// assert_eq!(command_primitive("juggle three balls"), None);
 /// ```
 pub fn command_primitive(command: &str) -> Option<&'static str> {
     let words: Vec<String> = command.to_lowercase().split(|c: char| !c.is_alphanumeric()).filter(|w| !w.is_empty()).map(String::from).collect();
     for start in 0..words.len() {
+        // The particle within four words of its verb, at the end of the clause.
+        for (verb, particle, primitive) in SPLIT_VERBS {
+            if words[start] == *verb {
+                let split = (start + 2..words.len().min(start + 6)).any(|i| words[i] == *particle && words.get(i + 1).is_none_or(|w| CLAUSE_END.contains(&w.as_str())));
+                if split {
+                    return Some(primitive);
+                }
+            }
+        }
         for (phrase, primitive) in VERB_LEXICON {
             let p: Vec<&str> = phrase.split(' ').collect();
             if words.len() >= start + p.len() && p.iter().zip(&words[start..]).all(|(a, b)| a == b) {
@@ -452,6 +471,20 @@ mod tests {
         let tie = [clip(Some("push"), 0.9), clip(Some("grasp"), 0.8)];
         assert_eq!(majority_primitive(&tie).as_deref(), Some("push"));
         assert_eq!(majority_primitive(&[clip(None, 1.0)]), None);
+    }
+
+    #[test]
+    fn light_switch_commands_name_the_describers_press() {
+        // The embedded describer captions a light switch's demos with the primitive "press"
+        // ("press the small grey button"); each way of asking for it must name that primitive.
+        for c in ["turn on the light", "Turn the light on", "switch on the lamp", "switch the light off please", "press the button", "turn the lights on and wait", "switch off the light"] {
+            assert_eq!(command_primitive(c), Some("press"), "{c}");
+        }
+        // A particle that is a preposition leaves "turn" a rotation; other verbs are unaffected.
+        assert_eq!(command_primitive("turn the knob on the stove"), Some("rotate"));
+        assert_eq!(command_primitive("turn the dial"), Some("rotate"));
+        assert_eq!(command_primitive("pick the cup up"), Some("grasp"));
+        assert_eq!(command_primitive("put the phone on the table"), Some("place"));
     }
 
     #[test]

@@ -152,7 +152,10 @@ impl Stage for Captions {
     fn version(&self) -> u32 {
         // 2: a grip counts only when the hand is still; pointing before back-and-forth.
         // 3: turns counted along the table plane; no rotate without a grip.
-        3
+        // 4: a grip needs the fingers to curl, not straighten (a pointing hand relaxing after a
+        //    press is no grasp); swing only while the held hand rises; a grip may be let go
+        //    before the clip ends; pointing judged where the hand dwells.
+        4
     }
     fn doc(&self) -> &'static str {
         "a caption and interaction type of each clip (the embedded describer, or a VLM over OpenAI-compatible HTTP)"

@@ -5,19 +5,28 @@
 //! colour and size of what the fingertips first touch in the clip's first frame.
 //!
 //! Features (palm centre = mean of the wrist and the four finger MCPs; "up" = the table's normal):
-//! grip aperture (thumb tip–index tip), whether a grip closes and stays closed while the hand is
-//! nearly still, or starts closed and opens at the end of a descent; the lift, palm rotation and
-//! swing of the hand's forward axis after the grip closes; direction reversals along the motion's
-//! principal axes (back-and-forth); the stroke of the clip's last 40%; the index finger's
-//! extension against the other fingers' (pointing).
+//! grip aperture (thumb tip–index tip), whether a grip closes — the fingers curling, not
+//! straightening, as the aperture shrinks — while the hand is nearly still and stays closed (to
+//! the end, or for a while before it lets go), or starts closed and opens at the end of a
+//! descent; the lift, palm rotation and swing of the hand's forward axis while the grip holds
+//! (the swing only while the hand rises: a hinge turns the hand as it lifts); direction reversals
+//! along the motion's principal axes (back-and-forth); the stroke of the clip's last 40%; the
+//! index finger's extension against the other fingers' where the hand dwells (pointing).
 //!
 //! Measured: synthetic trajectories of the paper's tasks with 5 mm joint noise, approach and
 //! leave-again phases (`tests/compiler_descriptors.rs`): 120/120. On the 8 clips the full
 //! `rplusx` pipeline found in two `rpx-sim record-human` recordings of the eight tasks (seeds 3
 //! and 11, 320×240): 5/8 (phone, beer, light, wipe, wipe right; a phone read as push, a box lid
 //! and a can — clips of 1.5–2.3 s, fragments of the task where the hand tracker lost the hand —
-//! as grasp and press). Known confusions: a drawer pulled straight reads as a grasp; a wipe needs
-//! three turns along the table; a grasp whose aperture barely changes goes unseen.
+//! as grasp and press). Captions v4 (the fingers must curl for a grip; swing only while rising;
+//! a hold may be let go; pointing where the hand dwells), `rpx-eval quick` (4 tasks × 2 demos,
+//! device hand tracking): 8/8 clips on each of seeds 1, 2 and 3 (v3: 5, 7 and 5 of 8 — pointing
+//! hands relaxing after the light switch read as grasps, a can carried back down to the hip read
+//! as a lid swung open); over all eight tasks (seeds 4 and 5, 2 demos each, 34 clips) 28/34
+//! (v3: 21/34; the rest: three phones and three fragments of box openings, as pushes).
+//! Known confusions: a drawer pulled straight reads as a grasp; a wipe needs three turns along
+//! the table; a grasp whose aperture barely changes and whose fingers hardly curl (a phone
+//! pinched from above) goes unseen, and so does a fragment of a clip without the grip.
 //!
 //! ```
 //! use rpx_compiler::stages::captions::describe::{caption, Appearance, Primitive};
@@ -72,6 +81,11 @@ pub struct MotionFeatures {
     pub close_frame: Option<usize>,
     /// Palm speed around that crossing over the clip's peak palm speed.
     pub speed_at_close: f32,
+    /// How much the four fingers curled from the widest aperture to just after that crossing
+    /// (drop of their mean straightness, tip–MCP distance / finger length). A hand closing on
+    /// something curls its fingers; an aperture that shrinks while the fingers straighten is the
+    /// thumb coming back from across the palm, e.g. a pointing hand relaxing after a press.
+    pub curl_at_close: f32,
     /// Frame where a grip held from the start opened, if any.
     pub open_frame: Option<usize>,
     /// Around that opening: how far the palm came down before it (m), and the share of the
@@ -80,8 +94,10 @@ pub struct MotionFeatures {
     pub descent_before_open: f32,
     pub path_after_open_frac: f32,
     /// After the grip closed: rise of the palm along up, palm rotation, swing of the hand's
-    /// forward axis (wrist → middle MCP; steadier than the palm normal on noisy joints), palm
-    /// displacement (m, °).
+    /// forward axis (wrist → middle MCP; steadier than the palm normal on noisy joints) while
+    /// the palm rises to its highest point (a lid swung about its hinge turns the hand as it
+    /// rises; an object lifted and carried away does not, and the hand turning as it lowers to
+    /// the body afterwards says nothing about a hinge), palm displacement (m, °).
     pub lift_after_close: f32,
     pub rotation_after_close_deg: f32,
     pub swing_after_close_deg: f32,
@@ -95,7 +111,9 @@ pub struct MotionFeatures {
     pub reversals: u32,
     /// Largest distance of the palm from where the clip's last 40% started (the stroke, m).
     pub stroke: f32,
-    /// Median straightness (tip–MCP distance / finger length) of the index and of the other three.
+    /// Median straightness (tip–MCP distance / finger length) of the index and of the other three
+    /// over the longest run of frames where the palm is nearly still (the whole clip if it hardly
+    /// ever is).
     pub index_extension: f32,
     pub others_extension: f32,
 }
@@ -108,6 +126,11 @@ pub const GRIP_CHANGE_M: f32 = 0.02;
 pub const GRIP_CHANGE_FRAC: f32 = 0.25;
 /// A grip closes on something while the palm moves at most this fraction of its peak speed.
 pub const STILL_FRAC: f32 = 0.35;
+/// A grip closes only if the fingers straighten by less than this while the aperture closes
+/// (mean finger straightness, 0–1): about twice what joint noise leaves in its medians.
+pub const GRIP_STRAIGHTEN_MAX: f32 = 0.08;
+/// A grip released again before the clip ends must curl the fingers by at least this much.
+pub const GRIP_CURL_MIN: f32 = 0.05;
 
 type V3 = [f32; 3];
 
@@ -197,6 +220,24 @@ fn reversals(x: &[f32], h: f32) -> u32 {
     count
 }
 
+/// The longest run of consecutive `true`s (the first of equally long ones; empty if none).
+fn longest_run(x: &[bool]) -> std::ops::Range<usize> {
+    let (mut best, mut start) = (0..0, None);
+    for (t, &v) in x.iter().chain(std::iter::once(&false)).enumerate() {
+        match (v, start) {
+            (true, None) => start = Some(t),
+            (false, Some(a)) => {
+                if t - a > best.len() {
+                    best = a..t;
+                }
+                start = None;
+            }
+            _ => {}
+        }
+    }
+    best
+}
+
 /// Principal axes (unit, by decreasing variance) of points, by power iteration with deflation.
 fn principal_axes(p: &[V3]) -> Vec<V3> {
     let n = p.len().max(1) as f32;
@@ -256,16 +297,44 @@ pub fn features(joints: &[[V3; 21]], up: V3) -> MotionFeatures {
     let speed: Vec<f32> = (0..n).map(|t| norm(sub(palm[(t + 1).min(n - 1)], palm[t.saturating_sub(1)])) / ((t + 1).min(n - 1) - t.saturating_sub(1)).max(1) as f32).collect();
     let speed = smooth(&speed, r + 1, |a, v: f32| a[0] += v, |a| a[0], 1);
     let peak_speed = speed.iter().copied().fold(0.0, f32::max).max(1e-6);
-    let crossing = {
-        let peak = ap.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(i, _)| i).unwrap_or(0);
+    let peak = ap.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(i, _)| i).unwrap_or(0);
+    let held_to_end = big_change(aperture_max - aperture_end) && peak < n - tail;
+    // Otherwise a grip may close and open again before the clip ends (a lid let go once it is
+    // up): the aperture comes down half-way to its held level (its 20th percentile) and stays
+    // there a while. `release` is the last frame of the hold.
+    let (crossing, release) = if held_to_end {
         let half = (aperture_max + aperture_end) / 2.0;
-        (big_change(aperture_max - aperture_end) && peak < n - tail).then(|| (peak..n).find(|&t| ap[t] <= half).unwrap_or(peak))
+        (Some((peak..n).find(|&t| ap[t] <= half).unwrap_or(peak)), n - 1)
+    } else {
+        let mut sorted = ap.clone();
+        sorted.sort_by(f32::total_cmp);
+        let held = sorted[n / 5];
+        let half = (aperture_max + held) / 2.0;
+        let down = (1..n).find(|&t| ap[t] <= half && ap[..t].iter().any(|&a| a > half));
+        let up = down.map(|c| (c..n).find(|&t| ap[t] > half).map_or(n - 1, |t| t - 1));
+        match (down, up) {
+            (Some(c), Some(r)) if big_change(aperture_max - held) && r - c + 1 >= (n / 8).max(4) => (Some(c), r),
+            _ => (None, n - 1),
+        }
     };
     let speed_at_close = crossing.map(|c| {
         let w = (n / 30).clamp(2, 5);
         speed[c.saturating_sub(w)..=(c + w).min(n - 1)].iter().copied().fold(f32::MAX, f32::min) / peak_speed
     }).unwrap_or(0.0);
-    let close_frame = crossing.filter(|_| speed_at_close <= STILL_FRAC);
+    // Mean straightness of the four fingers per frame, and how much it fell from around the
+    // widest aperture to the first frames of the hold (the curling goes on past the crossing).
+    let fingers: Vec<f32> = joints.iter().map(|j| [5usize, 9, 13, 17].iter().map(|&m| extension(j, m)).sum::<f32>() / 4.0).collect();
+    let curl_at_close = crossing.map(|c| {
+        let w = (n / 30).clamp(2, 5);
+        let peak = ap[..=c].iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(i, _)| i).unwrap_or(0);
+        let before = median(fingers[peak.saturating_sub(w)..=(peak + w).min(c)].to_vec());
+        let after = median(fingers[c..=(c + 4 * w).min(release)].to_vec());
+        before - after
+    }).unwrap_or(0.0);
+    // A hold that is released again is weaker evidence than a grip kept to the end (a hand
+    // also narrows for a moment as it changes posture): there the fingers must visibly curl.
+    let curled_enough = if held_to_end { curl_at_close > -GRIP_STRAIGHTEN_MAX } else { curl_at_close >= GRIP_CURL_MIN };
+    let close_frame = crossing.filter(|_| speed_at_close <= STILL_FRAC && curled_enough);
     // A grip held from the start that opens.
     let open_frame = {
         let half = (aperture_start + aperture_end) / 2.0;
@@ -275,10 +344,12 @@ pub fn features(joints: &[[V3; 21]], up: V3) -> MotionFeatures {
     let (mut lift_after_close, mut rotation_after_close_deg, mut displacement_after_close) = (0.0, 0.0, 0.0);
     let mut swing_after_close_deg = 0.0;
     if let Some(c) = close_frame {
-        swing_after_close_deg = fwd[c..].iter().map(|f| dot(*f, fwd[c]).clamp(-1.0, 1.0).acos().to_degrees()).fold(0.0, f32::max);
-        lift_after_close = palm[c..].iter().map(|p| dot(sub(*p, palm[c]), up)).fold(0.0, f32::max);
-        rotation_after_close_deg = frames[c..].iter().map(|f| rotation_deg(&frames[c], f)).fold(0.0, f32::max);
-        displacement_after_close = norm(sub(palm[n - 1], palm[c]));
+        // While the grip holds (to the release, if the hand lets go within the clip).
+        let top = (c..=release).max_by(|&a, &b| dot(palm[a], up).total_cmp(&dot(palm[b], up))).unwrap_or(c);
+        swing_after_close_deg = fwd[c..=top].iter().map(|f| dot(*f, fwd[c]).clamp(-1.0, 1.0).acos().to_degrees()).fold(0.0, f32::max);
+        lift_after_close = dot(sub(palm[top], palm[c]), up);
+        rotation_after_close_deg = frames[c..=release].iter().map(|f| rotation_deg(&frames[c], f)).fold(0.0, f32::max);
+        displacement_after_close = norm(sub(palm[release], palm[c]));
     }
     let path: f32 = palm.windows(2).map(|w| norm(sub(w[1], w[0]))).sum();
     let (mut descent_before_open, mut path_after_open_frac) = (0.0, 0.0);
@@ -295,14 +366,20 @@ pub fn features(joints: &[[V3; 21]], up: V3) -> MotionFeatures {
     let reversals = principal_axes(&flat).iter().take(2).map(|a| reversals(&flat.iter().map(|p| dot(*p, *a)).collect::<Vec<_>>(), REVERSAL_M)).max().unwrap_or(0);
     let s0 = n * 6 / 10;
     let stroke = palm[s0..].iter().map(|p| norm(sub(*p, palm[s0]))).fold(0.0, f32::max);
-    let index_extension = median(joints.iter().map(|j| extension(j, 5)).collect());
-    let others_extension = median(joints.iter().map(|j| (extension(j, 9) + extension(j, 13) + extension(j, 17)) / 3.0).collect());
+    // The hand's posture where it dwells (the longest run of frames with the palm nearly still:
+    // at the contact), so that a relaxed hand coming into view and leaving again does not
+    // outvote a short press; the whole clip when it never dwells long enough to judge.
+    let dwell = longest_run(&speed.iter().map(|&v| v <= STILL_FRAC * peak_speed).collect::<Vec<_>>());
+    let posture = if dwell.len() >= (n / 10).max(3) { dwell } else { 0..n };
+    let index_extension = median(joints[posture.clone()].iter().map(|j| extension(j, 5)).collect());
+    let others_extension = median(joints[posture].iter().map(|j| (extension(j, 9) + extension(j, 13) + extension(j, 17)) / 3.0).collect());
     MotionFeatures {
         aperture_max,
         aperture_start,
         aperture_end,
         close_frame,
         speed_at_close,
+        curl_at_close,
         open_frame,
         descent_before_open,
         path_after_open_frac,
@@ -553,6 +630,229 @@ mod tests {
         assert_eq!(reversals(&tremor, 0.03), 0);
         let ramp: Vec<f32> = (0..100).map(|i| i as f32 * 0.003).collect();
         assert_eq!(reversals(&ramp, 0.03), 0);
+    }
+
+    /// A right hand's 21 joints from its wrist, finger direction `fwd` and the side its palm faces
+    /// (`palm`), with the four fingers curled by `curl` (0 straight, 1 a fist) and the thumb from
+    /// alongside the index (0) to across the palm (1). Proportions of an adult hand.
+    fn hand(wrist: V3, fwd: V3, palm: V3, curl: [f32; 4], across: f32) -> [V3; 21] {
+        let y = unit(fwd);
+        let z = unit(sub(palm, [y[0] * dot(palm, y), y[1] * dot(palm, y), y[2] * dot(palm, y)]));
+        let x = cross(y, z);
+        let at = |l: V3| [wrist[0] + x[0] * l[0] + y[0] * l[1] + z[0] * l[2], wrist[1] + x[1] * l[0] + y[1] * l[1] + z[1] * l[2], wrist[2] + x[2] * l[0] + y[2] * l[1] + z[2] * l[2]];
+        let mut j = [[0.0f32; 3]; 21];
+        j[0] = wrist;
+        let mcp = [[0.025, 0.088], [0.003, 0.091], [-0.017, 0.085], [-0.034, 0.076]];
+        let bones = [[0.041, 0.024, 0.021], [0.046, 0.028, 0.022], [0.042, 0.027, 0.021], [0.033, 0.019, 0.019]];
+        for f in 0..4 {
+            let mut p = [mcp[f][0], mcp[f][1], 0.0];
+            j[5 + 4 * f] = at(p);
+            let mut a = 0.0f32;
+            for (k, flex) in [1.3f32, 1.6, 1.1].iter().enumerate() {
+                a += flex * curl[f];
+                p = [p[0], p[1] + bones[f][k] * a.cos(), p[2] + bones[f][k] * a.sin()];
+                j[6 + 4 * f + k] = at(p);
+            }
+        }
+        let d = unit([0.45 + (-0.7 - 0.45) * across, 0.85 + (0.5 - 0.85) * across, 0.25 + (0.5 - 0.25) * across]);
+        let mut p = [0.021, 0.027, 0.006];
+        j[1] = at(p);
+        for (k, len) in [0.044f32, 0.032, 0.027].iter().enumerate() {
+            p = [p[0] + d[0] * len, p[1] + d[1] * len, p[2] + d[2] * len];
+            j[2 + k] = at(p);
+        }
+        j
+    }
+
+    /// A key of a synthetic clip: its duration from the previous key (s) and the hand there.
+    #[derive(Clone, Copy)]
+    struct Key {
+        after_s: f32,
+        wrist: V3,
+        fwd: V3,
+        palm: V3,
+        curl: [f32; 4],
+        across: f32,
+    }
+
+    /// The clip through `keys` at 15 fps (eased between keys), with 3 mm of per-joint noise.
+    fn clip(keys: &[Key]) -> Vec<[V3; 21]> {
+        let mut seed = 0x2545_F491_4F6C_DD1Du64;
+        let mut noise = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+        };
+        let lerp = |a: V3, b: V3, s: f32| [a[0] + (b[0] - a[0]) * s, a[1] + (b[1] - a[1]) * s, a[2] + (b[2] - a[2]) * s];
+        let mut out = Vec::new();
+        for w in keys.windows(2) {
+            let (a, b) = (&w[0], &w[1]);
+            let steps = (b.after_s * 15.0).round().max(1.0) as usize;
+            for i in 0..steps {
+                let s = i as f32 / steps as f32;
+                let s = s * s * (3.0 - 2.0 * s);
+                let curl = std::array::from_fn(|f| a.curl[f] + (b.curl[f] - a.curl[f]) * s);
+                let mut j = hand(lerp(a.wrist, b.wrist, s), lerp(a.fwd, b.fwd, s), lerp(a.palm, b.palm, s), curl, a.across + (b.across - a.across) * s);
+                for p in j.iter_mut() {
+                    for c in p.iter_mut() {
+                        *c += 0.003 * noise();
+                    }
+                }
+                out.push(j);
+            }
+        }
+        out
+    }
+
+    const UP: V3 = [0.0, 0.0, 1.0];
+    const OPEN: [f32; 4] = [0.1; 4];
+    const POINT: [f32; 4] = [0.0, 1.0, 1.0, 1.0];
+
+    /// Reaching forward (+x) and down to a switch at the origin with the index pointing, pressing
+    /// it for `dwell_s`, lifting off, relaxing the hand where it paused, and leaving; the hand
+    /// points from `point_from_s` before the contact (the whole approach when that is longer).
+    fn press(approach_s: f32, point_from_s: f32, dwell_s: f32, leave_s: f32) -> Vec<[V3; 21]> {
+        let (fwd, palm) = ([1.0, 0.0, -0.6], [0.0, 0.0, -1.0]);
+        let contact = [-0.16, 0.0, 0.09];
+        let above = |h: f32, back: f32| [contact[0] - back, contact[1], contact[2] + h];
+        let posture = |pointing: bool| if pointing { (POINT, 1.0) } else { (OPEN, 0.0) };
+        let key = |after_s: f32, wrist: V3, (curl, across): ([f32; 4], f32)| Key { after_s, wrist, fwd, palm, curl, across };
+        let far = approach_s - point_from_s.min(approach_s);
+        let mut keys = vec![key(0.0, above(0.25, 0.2), posture(point_from_s >= approach_s))];
+        if far > 0.0 {
+            keys.push(key(far, above(0.05, 0.03), posture(false)));
+        }
+        keys.extend([
+            key(approach_s - far, contact, posture(true)),
+            key(dwell_s, [contact[0], contact[1], contact[2] - 0.01], posture(true)),
+            key(0.3, above(0.03, 0.0), posture(true)),
+            key(0.5, above(0.035, 0.0), posture(false)),
+            key(leave_s, above(0.25, 0.2), posture(false)),
+        ]);
+        clip(&keys)
+    }
+
+    #[test]
+    fn a_pointing_hand_relaxing_after_a_press_is_no_grip() {
+        let j = press(1.0, 1.0, 0.5, 0.8);
+        let f = features(&j, UP);
+        // The thumb coming back alongside the index closes the aperture while the hand is still,
+        // as a grip would…
+        assert!(f.aperture_max - f.aperture_end >= GRIP_CHANGE_M.max(GRIP_CHANGE_FRAC * f.aperture_max), "{f:?}");
+        assert!(f.speed_at_close <= STILL_FRAC, "{f:?}");
+        // …but the fingers straighten instead of curling round anything.
+        assert!(f.curl_at_close < -GRIP_STRAIGHTEN_MAX, "{f:?}");
+        assert_eq!(f.close_frame, None);
+        assert_eq!(classify(&f), Primitive::Press, "{f:?}");
+    }
+
+    #[test]
+    fn a_grip_curls_the_fingers_as_the_aperture_closes() {
+        // Power grasp from above: open hand down to the object, fingers and thumb close, lift.
+        let (fwd, palm) = ([1.0, 0.0, -0.3], [0.0, 0.0, -1.0]);
+        let key = |after_s: f32, wrist: V3, curl: [f32; 4], across: f32| Key { after_s, wrist, fwd, palm, curl, across };
+        let j = clip(&[
+            key(0.0, [-0.3, 0.1, 0.3], OPEN, 0.0),
+            key(1.0, [-0.1, 0.0, 0.12], OPEN, 0.0),
+            key(0.4, [-0.1, 0.0, 0.12], [0.55; 4], 0.45),
+            key(0.8, [-0.15, 0.0, 0.27], [0.55; 4], 0.45),
+        ]);
+        let f = features(&j, UP);
+        assert!(f.curl_at_close > 0.1, "{f:?}");
+        assert!(f.close_frame.is_some(), "{f:?}");
+        assert_eq!(classify(&f), Primitive::Grasp, "{f:?}");
+    }
+
+    #[test]
+    fn pointing_is_judged_where_the_hand_dwells() {
+        // A relaxed hand for most of the clip, pointing only for the last bit of the approach and
+        // at the switch: over the whole clip the other fingers are mostly straight.
+        let j = press(1.6, 0.3, 0.8, 1.6);
+        let clip_wide = median(j.iter().map(|j| (extension(j, 9) + extension(j, 13) + extension(j, 17)) / 3.0).collect());
+        assert!(clip_wide > 0.75, "{clip_wide}");
+        let f = features(&j, UP);
+        assert!(f.index_extension >= 0.9 && f.others_extension <= 0.75, "{f:?}");
+        assert_eq!(classify(&f), Primitive::Press, "{f:?}");
+    }
+
+    #[test]
+    fn swing_counts_only_while_the_held_object_rises() {
+        // Grasp, lift straight up, then carry the object down to the hip, the hand turning to hang.
+        let palm = [0.0, 0.0, -1.0];
+        let key = |after_s: f32, wrist: V3, fwd: V3, curl: [f32; 4], across: f32| Key { after_s, wrist, fwd, palm, curl, across };
+        let level = [1.0, 0.0, -0.3];
+        let grasp = [
+            key(0.0, [-0.3, 0.1, 0.3], level, OPEN, 0.0),
+            key(1.0, [-0.1, 0.0, 0.12], level, OPEN, 0.0),
+            key(0.4, [-0.1, 0.0, 0.12], level, [0.55; 4], 0.45),
+            key(0.8, [-0.12, 0.0, 0.25], level, [0.55; 4], 0.45),
+        ];
+        let mut keys = grasp.into_iter().collect::<Vec<_>>();
+        keys.push(key(1.0, [-0.3, 0.15, -0.1], [0.4, 0.0, -1.0], [0.55; 4], 0.45));
+        let carried = features(&clip(&keys), UP);
+        assert!(carried.close_frame.is_some(), "{carried:?}");
+        assert!(carried.swing_after_close_deg < 25.0, "{carried:?}");
+        assert!(carried.lift_after_close >= 0.1, "{carried:?}");
+        assert_eq!(classify(&carried), Primitive::Grasp, "{carried:?}");
+
+        // A lid swung open about a hinge 15 cm ahead of the hand: the hand rises along the arc,
+        // turning with the lid.
+        let hinge = [0.05, 0.0, 0.12];
+        let mut keys = grasp.into_iter().take(3).collect::<Vec<_>>();
+        for i in 1..=3 {
+            let a = 0.4 * i as f32; // up to ~69°
+            let arm = [-0.15 * a.cos(), 0.0, 0.15 * a.sin()];
+            let fwd = [level[0] * a.cos() + level[2] * a.sin(), 0.0, level[2] * a.cos() - level[0] * a.sin()];
+            let palm_turned = [-a.sin(), 0.0, -a.cos()];
+            keys.push(Key { after_s: 0.4, wrist: [hinge[0] + arm[0], 0.0, hinge[2] + arm[2]], fwd, palm: palm_turned, curl: [0.55; 4], across: 0.45 });
+        }
+        let lid = features(&clip(&keys), UP);
+        assert!(lid.swing_after_close_deg >= 40.0, "{lid:?}");
+        assert_eq!(classify(&lid), Primitive::Open, "{lid:?}");
+    }
+
+    /// Hook the fingers under a lid's front edge, swing it up 69° about a hinge 15 cm ahead,
+    /// then (with `release`) let go and draw the open hand back, as a person does.
+    fn lid(release: bool) -> Vec<[V3; 21]> {
+        let (level, down) = ([1.0, 0.0, -0.3], [0.0, 0.0, -1.0]);
+        let hook = [0.45, 0.5, 0.6, 0.65];
+        let mut keys = vec![
+            Key { after_s: 0.0, wrist: [-0.3, 0.1, 0.3], fwd: level, palm: down, curl: OPEN, across: 0.0 },
+            Key { after_s: 1.0, wrist: [-0.1, 0.0, 0.12], fwd: level, palm: down, curl: OPEN, across: 0.0 },
+            Key { after_s: 0.4, wrist: [-0.1, 0.0, 0.12], fwd: level, palm: down, curl: hook, across: 0.45 },
+        ];
+        let hinge = [0.05, 0.0, 0.12];
+        for i in 1..=3 {
+            let a = 0.4 * i as f32;
+            let fwd = [level[0] * a.cos() + level[2] * a.sin(), 0.0, level[2] * a.cos() - level[0] * a.sin()];
+            keys.push(Key { after_s: 0.4, wrist: [hinge[0] - 0.15 * a.cos(), 0.0, hinge[2] + 0.15 * a.sin()], fwd, palm: [-a.sin(), 0.0, -a.cos()], curl: hook, across: 0.45 });
+        }
+        if release {
+            let last = keys[keys.len() - 1];
+            keys.push(Key { after_s: 0.4, curl: OPEN, across: 0.0, ..last });
+            keys.push(Key { after_s: 0.6, wrist: [last.wrist[0] - 0.2, 0.05, last.wrist[2] - 0.05], curl: OPEN, across: 0.0, ..last });
+        }
+        clip(&keys)
+    }
+
+    #[test]
+    fn a_grip_let_go_before_the_clip_ends_still_holds() {
+        let held = features(&lid(false), UP);
+        assert_eq!(classify(&held), Primitive::Open, "{held:?}");
+        // Let go: the aperture ends as wide as it started, yet the hold in between is a grip.
+        let f = features(&lid(true), UP);
+        assert!(f.aperture_end >= f.aperture_max - GRIP_CHANGE_M, "{f:?}");
+        assert!(f.close_frame.is_some() && f.curl_at_close >= GRIP_CURL_MIN, "{f:?}");
+        assert!(f.swing_after_close_deg >= 40.0 && f.lift_after_close >= 0.05, "{f:?}");
+        assert_eq!(classify(&f), Primitive::Open, "{f:?}");
+    }
+
+    #[test]
+    fn longest_run_of_still_frames() {
+        assert_eq!(longest_run(&[true, false, true, true, false, true]), 2..4);
+        assert_eq!(longest_run(&[false, true, true, true]), 1..4);
+        assert_eq!(longest_run(&[false, false]), 0..0);
     }
 
     #[test]
