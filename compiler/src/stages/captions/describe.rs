@@ -81,8 +81,8 @@ pub struct MotionFeatures {
     pub close_frame: Option<usize>,
     /// Palm speed around that crossing over the clip's peak palm speed.
     pub speed_at_close: f32,
-    /// How much the four fingers curled from the widest aperture to just after that crossing
-    /// (drop of their mean straightness, tip–MCP distance / finger length). A hand closing on
+    /// How much the four fingers curled from the widest aperture to the first frames after that
+    /// crossing (drop of their mean straightness, tip–MCP distance / finger length). A hand closing on
     /// something curls its fingers; an aperture that shrinks while the fingers straighten is the
     /// thumb coming back from across the palm, e.g. a pointing hand relaxing after a press.
     pub curl_at_close: f32,
