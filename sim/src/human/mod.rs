@@ -198,7 +198,10 @@ pub fn record_human(opts: &RecordOptions, out: &Path) -> Result<RecordSummary, S
             (Some(a), Some(b)) => Some((a as u64, b as u64)),
             _ => None,
         };
-        // Pass 2: pose again from the start, render and write.
+        // Pass 2: pose again from the start, render and write — in a fresh world, because pass 1
+        // left the state where the demo ended (a carried object where the hand took it, wiped
+        // cells sunk), which the first frames would otherwise show.
+        let mut world = DemoWorld::new(&xml, &cells, person.skeleton.clone(), arm.clone())?;
         let mut world_objects = vec![(spec.task.object_body().to_string(), world.body_id(spec.task.object_body())?)];
         for i in 0..spec.task.distractors.len() {
             let name = format!("distractor{i}");
