@@ -7,7 +7,11 @@
 //! - `kat`: R+X with KAT through an LLM (only when an LLM URL is given; `RPX_LLM_URL`,
 //!   `RPX_LLM_MODEL` and `RPX_LLM_API_KEY` are passed to `rpx-exec --imitate kat`);
 //! - `replay`: the best-retrieved demo replayed without keypoint alignment;
-//! - `oracle`: the geometric imitator on the ground-truth oracle index ([`crate::oracle`]).
+//! - `oracle`: the geometric imitator on the ground-truth oracle index ([`crate::oracle`]);
+//! - `aligned`: the upper bound of the executor's lower half — per episode, the task's true hand
+//!   trajectories carried into the live camera by the true object poses
+//!   ([`crate::oracle::write_aligned_index`]) and replayed: only gripper mapping, IK, safety and
+//!   control are measured.
 //!
 //! Scene seeds are 0..N for every task; `rpx_sim::tasks::TaskInstance` puts distractors in about
 //! half of them, which splits the same episodes into the with/without-distractor ablation.

@@ -23,6 +23,8 @@ use rpx_core::index::skill::{CameraTrajectoryDoc, HandTrajectoryDoc};
 use rpx_core::index::{ref_path, Index, IndexError};
 use serde::{Deserialize, Serialize};
 
+use nalgebra::{Isometry3, Point3};
+
 use crate::truth::{hand_in_first, relative, FrameTruth, Truth};
 
 /// Why the oracle index could not be written.
@@ -182,11 +184,91 @@ pub fn write_oracle_index(src: &Path, dst: &Path, dataset: &str, truth: &Truth) 
     Ok(summary)
 }
 
+/// The live scene an aligned index is written for: the task and, in the live world, the head
+/// camera's and the task object's poses.
+#[derive(Debug, Clone)]
+pub struct LiveScene {
+    pub task: String,
+    /// T_world_camera of the live head camera.
+    pub camera: Isometry3<f64>,
+    /// T_world_object of the live task object.
+    pub object: Isometry3<f64>,
+}
+
+/// What [`write_aligned_index`] kept.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct AlignedSummary {
+    /// Clips of the live task, their trajectories moved into the live camera frame.
+    pub clips: usize,
+    pub root: String,
+}
+
+/// The perception-free upper bound of the executor's lower half: from the oracle index `src`
+/// (true hand joints in each clip's true first camera frame), a copy holding only the clips of
+/// `live.task` whose hand trajectories are carried by the *true* object alignment into the
+/// live camera frame: `T_cam_live⁻¹ · T_obj_live · T_obj_demo⁻¹ · T_cam_first · M`. Replayed
+/// without alignment (`rpx-exec --imitate replay`), it measures what gripper mapping, IK, safety
+/// and control achieve when retrieval, hand tracking, stabilisation and keypoints are perfect.
+/// The demo's object pose is its first true pose in the clip (the object is at rest before the
+/// hand reaches it); clips without one are dropped.
+pub fn write_aligned_index(src: &Path, dst: &Path, dataset: &str, truth: &Truth, live: &LiveScene) -> Result<AlignedSummary, OracleError> {
+    let index = Index::open(src, Some(dataset))?;
+    copy_index(src, dst, false)?;
+    let mut root: RootManifest = index.root().clone();
+    let mut kept = Vec::new();
+    let mut rows = Vec::new();
+    for (row, clip) in index.clips().iter().enumerate() {
+        let name = format!("{}#{}", clip.recording, clip.index);
+        let cerr = |msg: String| OracleError::Clip { clip: name.clone(), msg };
+        let same_task = truth.best_task(clip.start_ns, clip.end_ns).is_some_and(|(s, _)| s.label == live.task || crate::evaluate::task_of_label(&s.label).is_some_and(|k| k.name() == live.task));
+        let Some(traj) = clip.trajectory.filter(|_| same_task) else { continue };
+        let doc = HandTrajectoryDoc::from_bytes(&index.object(&traj)?, &traj.to_string())?;
+        let frames: Vec<&FrameTruth> = doc.timestamps_ns.iter().map(|t| truth.frame_at(*t).ok_or_else(|| cerr(format!("timestamp {t} ns is no frame of the ground truth")))).collect::<Result<_, _>>()?;
+        let (Some(first), Some(object)) = (frames.first(), frames.iter().find_map(|f| f.object)) else { continue };
+        let to_live = live.camera.inverse() * live.object * object.inverse() * first.camera;
+        let joints = doc.joints.iter().map(|j| j.map(|p| {
+            let q = to_live * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            [q.x as f32, q.y as f32, q.z as f32]
+        })).collect();
+        let id = put_object(dst, &HandTrajectoryDoc { joints, ..doc }.to_bytes())?;
+        if let Some(tree) = root.recordings.iter_mut().find(|r| r.name == clip.recording) {
+            for inst in tree.stages.get_mut("hand3d").into_iter().flatten().filter(|i| i.clip == Some(clip.index)) {
+                if inst.outputs.first() == Some(&traj) {
+                    inst.outputs[0] = id;
+                }
+            }
+        }
+        kept.push(rpx_core::index::manifest::ClipRecord { trajectory: Some(id), ..clip.clone() });
+        rows.push(row);
+    }
+    let clips = kept.len();
+    // Every per-clip array keeps the kept clips' rows (the caption embeddings).
+    for (name, aref) in root.arrays.iter_mut() {
+        let arr = index.f32_array(name)?;
+        let mut bytes = Vec::new();
+        for &r in &rows {
+            let values = arr.row(r).ok_or_else(|| OracleError::Clip { clip: format!("row {r}"), msg: format!("array `{name}` has no row {r}") })?;
+            bytes.extend(values.iter().flat_map(|v| v.to_le_bytes()));
+        }
+        aref.shape[0] = rows.len() as u64;
+        aref.object = put_object(dst, &bytes)?;
+    }
+    root.clips = Some(put_object(dst, &ClipTable { format: rpx_core::index::manifest::FORMAT, clips: kept }.to_bytes())?);
+    root.pipeline = format!("{} (aligned oracle: {} clips carried into the live camera by the true object poses)", root.pipeline, live.task);
+    let root_id = put_object(dst, &root.to_bytes())?;
+    let refp = ref_path(dst, dataset);
+    let tmp = refp.with_file_name(format!(".{dataset}.tmp"));
+    std::fs::write(&tmp, root_id.to_string()).map_err(io(&tmp))?;
+    std::fs::rename(&tmp, &refp).map_err(io(&refp))?;
+    Ok(AlignedSummary { clips, root: root_id.to_string() })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
     use rpx_core::index::manifest::{ClipRecord, InstanceRef, RecordingTree, FORMAT};
+    use rpx_core::recording::TaskSegment;
     use std::collections::BTreeMap;
 
     /// A one-clip index (recording "rec.mcap", dataset "d") whose hand trajectory is the truth
@@ -217,6 +299,36 @@ mod tests {
         std::fs::write(ref_path(dir, "d"), root.to_string()).unwrap();
         std::fs::write(dir.join("meta.redb"), b"not copied").unwrap();
         (truth, traj)
+    }
+
+    #[test]
+    fn aligned_index_carries_the_task_clips_by_the_true_object_poses() {
+        let tmp = tempfile::tempdir().unwrap();
+        let (src, oracle, aligned) = (tmp.path().join("index"), tmp.path().join("oracle"), tmp.path().join("aligned"));
+        let (truth, _) = fixture(&src);
+        // The demo's object stands at (0.5, 0, 0) turned a quarter about z; the live one at
+        // (0.7, 0.1, 0) unturned, seen by a camera 1 m above the world origin.
+        let demo_obj = Isometry3::from_parts(Translation3::new(0.5, 0.0, 0.0), UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::FRAC_PI_2));
+        let frames: Vec<FrameTruth> = truth.frames.iter().map(|f| FrameTruth { object: Some(demo_obj), ..f.clone() }).collect();
+        let end = frames.last().unwrap().timestamp_ns;
+        let truth = Truth::from_parts(frames, vec![TaskSegment { label: "t".into(), start_ns: 0, end_ns: end }]);
+        write_oracle_index(&src, &oracle, "d", &truth).unwrap();
+        let live = LiveScene { task: "t".into(), camera: Isometry3::translation(0.0, 0.0, 1.0), object: Isometry3::translation(0.7, 0.1, 0.0) };
+        let s = write_aligned_index(&oracle, &aligned, "d", &truth, &live).unwrap();
+        assert_eq!(s.clips, 1);
+        let idx = Index::open(&aligned, Some("d")).unwrap();
+        assert_eq!(idx.root_id().to_string(), s.root);
+        let doc = idx.trajectory(&idx.clips()[0]).unwrap().unwrap();
+        let first = &truth.frames[0];
+        let want = hand_in_first(first, &truth.frames[1]).unwrap();
+        let to_live = live.camera.inverse() * live.object * demo_obj.inverse() * first.camera;
+        for (p, g) in doc.joints[1].iter().zip(&want) {
+            let g = to_live * g;
+            assert!((Point3::new(p[0] as f64, p[1] as f64, p[2] as f64) - g).norm() < 1e-5);
+        }
+        // Another task keeps no clip.
+        let other = LiveScene { task: "other".into(), ..live };
+        assert_eq!(write_aligned_index(&oracle, &tmp.path().join("none"), "d", &truth, &other).unwrap().clips, 0);
     }
 
     #[test]

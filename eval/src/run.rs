@@ -23,8 +23,10 @@ use crate::experiments::{build_summary, first_seeds, run_config, stage_table, st
 use crate::floors::Checked;
 use crate::language::{hard_language, LanguageResult};
 use crate::measure::run_measured;
-use crate::oracle::{copy_index, write_oracle_index, OracleSummary};
+use crate::oracle::{copy_index, write_aligned_index, write_oracle_index, LiveScene, OracleSummary};
 use crate::truth::Truth;
+use crate::experiments::{distractors, run_episode};
+use rpx_sim::tasks::{TaskInstance, TaskKind};
 
 /// The synthetic pipeline (`eval/pipelines/synthetic.toml`), built into the binary so a run
 /// works from any directory.
@@ -50,7 +52,7 @@ pub struct RunConfig {
     pub exec_height: u32,
     /// Parallel jobs of rpx-build.
     pub jobs: usize,
-    /// Table 1 configurations to run, in order (geometric, replay, oracle; kat is added when
+    /// Table 1 configurations to run, in order (geometric, replay, oracle, aligned; kat is added when
     /// `llm_url` is set).
     #[serde(default = "default_configs")]
     pub configs: Vec<String>,
@@ -73,7 +75,7 @@ pub struct RunConfig {
 }
 
 fn default_configs() -> Vec<String> {
-    ["geometric", "replay", "oracle"].map(String::from).to_vec()
+    ["geometric", "replay", "oracle", "aligned"].map(String::from).to_vec()
 }
 
 impl RunConfig {
@@ -466,7 +468,7 @@ pub fn run(cfg: &RunConfig, work: Option<&Path>) -> Result<Results, RunError> {
     } else if !index_ok {
         results.execution.not_run = Some("no index with clips to execute from".into());
     } else {
-        execute(cfg, &exec, &dir, &oracle_dir, results.oracle.is_some(), &tasks, &mut results.execution);
+        execute(cfg, &exec, &dir, &oracle_dir, truth.as_ref().filter(|_| results.oracle.is_some()), &tasks, &mut results.execution);
     }
     results.timings.exec_s = t.elapsed().as_secs_f64();
 
@@ -485,7 +487,8 @@ pub fn run(cfg: &RunConfig, work: Option<&Path>) -> Result<Results, RunError> {
 }
 
 /// Table 1's configurations and the Z ablation.
-fn execute(cfg: &RunConfig, exec: &Path, dir: &Path, oracle_dir: &Path, oracle_ok: bool, tasks: &[String], out: &mut Execution) {
+fn execute(cfg: &RunConfig, exec: &Path, dir: &Path, oracle_dir: &Path, oracle_truth: Option<&Truth>, tasks: &[String], out: &mut Execution) {
+    let oracle_ok = oracle_truth.is_some();
     let size = (cfg.exec_width, cfg.exec_height);
     let seeds: Vec<u64> = (0..cfg.episodes as u64).collect();
     let spec = |name: &str, description: &str, imitate: &str, index: &Path, z: usize| ExecSpec { name: name.into(), description: description.into(), imitate: imitate.into(), z, index: index.to_path_buf(), dataset: "synthetic".into(), env: vec![] };
@@ -500,8 +503,19 @@ fn execute(cfg: &RunConfig, exec: &Path, dir: &Path, oracle_dir: &Path, oracle_o
             "geometric" => spec("geometric", "R+X, geometric imitator (embedded default)", "geometric", &main, 10),
             "replay" => spec("replay", "baseline: best-retrieved demo replayed in the live camera frame, no keypoint alignment", "replay", &main, 10),
             "oracle" if oracle_ok => spec("oracle", "R+X geometric on the ground-truth oracle index (true hand joints in the true first camera frame)", "geometric", oracle_dir, 10),
-            "oracle" => {
+            "oracle" | "aligned" if !oracle_ok => {
                 out.skipped.push((name.clone(), "the oracle index could not be written (see the stage errors)".into()));
+                continue;
+            }
+            "aligned" => {
+                let s = spec("aligned", "upper bound of the executor's lower half: the task's true hand trajectories carried into the live camera by the true object poses, replayed (gripper mapping, IK, safety and control only)", "replay", oracle_dir, 10);
+                let Some(truth) = oracle_truth else { continue };
+                let run = run_aligned(exec, &s, oracle_dir, &dir.join("index-aligned"), truth, tasks, &seeds, size);
+                if let Some(m) = run.mean {
+                    out.mean_success.insert(run.spec.name.clone(), m);
+                }
+                out.distractors.push(DistractorSplit::of(&run));
+                out.configs.push(run);
                 continue;
             }
             "kat" => match &cfg.llm_url {
@@ -520,7 +534,7 @@ fn execute(cfg: &RunConfig, exec: &Path, dir: &Path, oracle_dir: &Path, oracle_o
                 }
             },
             other => {
-                out.skipped.push((other.to_string(), "unknown configuration (known: geometric, kat, replay, oracle)".into()));
+                out.skipped.push((other.to_string(), "unknown configuration (known: geometric, kat, replay, oracle, aligned)".into()));
                 continue;
             }
         };
@@ -545,6 +559,47 @@ fn execute(cfg: &RunConfig, exec: &Path, dir: &Path, oracle_dir: &Path, oracle_o
             out.z_ablation.push(ZPoint::of(z, &run));
         }
     }
+}
+
+/// The `aligned` configuration: per episode, an aligned oracle index for the live scene
+/// ([`write_aligned_index`]) replayed by rpx-exec. An episode whose index cannot be written is an
+/// error episode saying why.
+#[allow(clippy::too_many_arguments)]
+fn run_aligned(exec: &Path, spec: &ExecSpec, oracle_dir: &Path, dir: &Path, truth: &Truth, tasks: &[String], seeds: &[u64], size: (u32, u32)) -> ConfigRun {
+    let rows = tasks
+        .iter()
+        .map(|task| {
+            let command = TaskKind::parse(task).map(|k| k.command().to_string()).unwrap_or_else(|_| task.clone());
+            let episodes: Vec<Episode> = seeds
+                .iter()
+                .map(|&seed| {
+                    eprintln!("rpx-eval: [{}] rpx-exec {command:?} --scene {task} --seed {seed} --imitate replay (aligned oracle index)", spec.name);
+                    let at = dir.join(format!("{task}-{seed}"));
+                    let _ = std::fs::remove_dir_all(&at);
+                    let written = live_scene(task, seed).and_then(|live| write_aligned_index(oracle_dir, &at, &spec.dataset, truth, &live).map_err(|e| e.to_string()));
+                    match written {
+                        Ok(w) if w.clips > 0 => run_episode(exec, &ExecSpec { index: at, ..spec.clone() }, task, seed, size),
+                        Ok(_) => Episode { scene_seed: seed, outcome: "error".into(), detail: format!("no clip of {task} in the oracle index"), seconds: 0.0, distractors: TaskKind::parse(task).map_or(0, |k| distractors(k, seed)), steps: vec![], max_rss_mb: None },
+                        Err(e) => Episode { scene_seed: seed, outcome: "error".into(), detail: format!("aligned index: {e}"), seconds: 0.0, distractors: 0, steps: vec![], max_rss_mb: None },
+                    }
+                })
+                .collect();
+            let ok = episodes.iter().filter(|e| e.outcome == "success").count();
+            TaskExecution { task: task.clone(), command, success_rate: if episodes.is_empty() { 0.0 } else { ok as f64 / episodes.len() as f64 }, episodes }
+        })
+        .collect();
+    ConfigRun::from_tasks(spec.clone(), rows)
+}
+
+/// The live scene of `task` at `seed` as rpx-exec's sim backend builds it: head camera and task
+/// object in the world frame.
+fn live_scene(task: &str, seed: u64) -> Result<LiveScene, String> {
+    let kind = TaskKind::parse(task).map_err(|e| e.to_string())?;
+    let inst = TaskInstance::new(kind, seed);
+    let world = inst.build_world().map_err(|e| e.to_string())?;
+    let cam = rpx_sim::camera::RgbdCamera::new(&world, rpx_sim::scene::HEAD_CAMERA, 64, 48).map_err(|e| e.to_string())?;
+    let object = world.body_pose(world.body_id(inst.object_body()).map_err(|e| e.to_string())?);
+    Ok(LiveScene { task: task.to_string(), camera: cam.camera_to_world(&world), object })
 }
 
 /// Learning in succession: record a second batch, rebuild the index incrementally (from a copy
