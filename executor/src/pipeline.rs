@@ -13,8 +13,9 @@
 //! orientation nearer the wrist ([`crate::gripper::nearer_half_turn`]), wiping points the
 //! fingers down ([`crate::gripper::point_down`]), and the trajectory is put onto the live table
 //! ([`crate::safety::fit_to_table`]: a shift of at most `max_table_shift`; for contact motions
-//! also [`crate::safety::clamp_to_table`] per pose). IK reaches a pre-approach pose
-//! `approach_height` above the first pose by a joint-space move, then follows a straight line
+//! also [`crate::safety::clamp_to_table`] per pose). IK rises `approach_height` straight up from
+//! the start, reaches a pre-approach pose `approach_height` above the first pose by a joint-space
+//! move, then follows a straight line
 //! down and the trajectory, trying the first pose's IK branches nearest-first
 //! ([`Planner::solve_trajectory`]).
 //!
@@ -101,7 +102,7 @@ pub struct Config {
     pub under_table_trim: f64,
     /// Wiping: the lowest gripper point's height above the table (negative: into it), m.
     pub wipe_depth: f64,
-    /// Height of the pre-approach pose above the first pose, metres.
+    /// Height of the rise from the start and of the pre-approach pose above the first pose, m.
     pub approach_height: f64,
 }
 
@@ -130,7 +131,7 @@ impl Default for Config {
             max_table_shift: 0.12,
             under_table_trim: 0.02,
             wipe_depth: -0.0005,
-            approach_height: 0.10,
+            approach_height: 0.20,
         }
     }
 }
@@ -429,7 +430,20 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
     let lead = line.len() - 1;
     let targets: Vec<Pose> = line[..lead].iter().chain(&dense).map(|g| g.pose).collect();
     let (q_above, rest) = planner.solve_trajectory(&targets, &cfg.start, 8).map_err(|e| ExecError::Ik(format!("pre-approach pose: {e}")))?;
-    let approach: Vec<Joints> = joint_interpolation(&cfg.start, &q_above, 0.1);
+    // The start configuration may hold the gripper low beside the table (rpx-sim's ready pose
+    // does): rise from it along the table normal first, so the joint-space move towards the
+    // pre-approach pose does not sweep the fingers over the table top on the way.
+    let mut risen = vec![cfg.start];
+    let start_pose = robot.forward(&cfg.start);
+    let rise = Pose::from_parts((start_pose.translation.vector + lift).into(), start_pose.rotation);
+    let rise_line: Vec<Pose> = densify_gripper_path(&[GripperPose { pose: start_pose, opening: 1.0 }, GripperPose { pose: rise, opening: 1.0 }], cfg.max_step_m, cfg.max_step_rad).iter().map(|g| g.pose).collect();
+    let rise_path = planner.solve_path(&rise_line, &cfg.start);
+    if rise_path.solutions.iter().all(|s| s.is_ok()) {
+        risen.extend(rise_path.solutions.iter().skip(1).filter_map(|s| s.as_ref().ok().copied()));
+    }
+    let risen_last = *risen.last().unwrap_or(&cfg.start);
+    let mut approach: Vec<Joints> = risen[..risen.len() - 1].to_vec();
+    approach.extend(joint_interpolation(&risen_last, &q_above, 0.1));
     let mut path = JointPath { targets: approach.iter().map(|q| robot.forward(q)).collect(), solutions: approach.iter().map(|q| Ok(*q)).collect() };
     let failed = rest.solutions.iter().filter(|s| s.is_err()).count();
     path.targets.extend(rest.targets);

@@ -47,12 +47,12 @@ pub struct SafetyLimits {
 impl SafetyLimits {
     /// Defaults for a Sawyer at a table: a box in front of the robot within its reach
     /// (x −0.15–1.1 m, y ±0.9 m, z −0.5–0.9 m), 2 cm table clearance, 0.5 rad per waypoint.
-    /// The box reaches 15 cm behind the base's y–z plane because rpx-sim's ready pose holds the
-    /// grip site at x ≈ 0 (y ≈ −0.5 m): a box starting at x = 0 refused moves out of the
-    /// robot's own start pose.
+    /// The box reaches 30 cm behind the base's y–z plane because rpx-sim's ready pose holds the
+    /// grip site at x ≈ 0 (y ≈ −0.5 m) and the joint-space move out of it swings the wrist
+    /// behind the base by up to ~25 cm: a box starting at x = 0 refused the robot's own moves.
     pub fn sawyer(table: Plane) -> Self {
         Self {
-            workspace_min: [-0.15, -0.9, -0.5],
+            workspace_min: [-0.3, -0.9, -0.5],
             workspace_max: [1.1, 0.9, 0.9],
             table,
             table_margin: 0.02,
