@@ -1,6 +1,6 @@
 //! `stabilise` benchmark (prints a table): frames per second of the camera-motion estimator
 //! (pyramid, Lucas–Kanade with forward–backward check, masks, RANSAC + refinement, re-seeding),
-//! with and without the point-to-plane ICP refinement, at 640×480, on frames ray-cast from a
+//! with and without the point-to-plane ICP refinement and the moving-region mask, at 640×480, on frames ray-cast from a
 //! textured plane seen by a moving camera, and the pyramidal LK alone. Frames are rendered before timing; decoding the recording is not included.
 //!
 //! Last rows: the per-clip cost of a clip late in a long recording (3,000 frames 320×240 at
@@ -45,16 +45,16 @@ fn main() {
     let hand = [[260.0f32, 200.0], [380.0, 200.0], [380.0, 330.0], [260.0, 330.0]];
     println!("stabilise benchmark: {n} frames 640×480, LK 4 levels 15×15, forward–backward check");
     println!("{:<44} {:>12} {:>12}", "measure", "value", "per frame");
-    for (points, icp) in [(200usize, false), (400, false), (200, true), (400, true)] {
+    for (points, icp, moving) in [(200usize, false, false), (400, false, false), (200, true, false), (400, true, false), (200, true, true), (400, true, true)] {
         let base = StabiliseParams::default();
-        let mut s = Stabiliser::new(StabiliseParams { points, icp: if icp { base.icp.clone() } else { None }, ..base });
+        let mut s = Stabiliser::new(StabiliseParams { points, icp: if icp { base.icp.clone() } else { None }, moving: if moving { base.moving.clone() } else { None }, ..base });
         let t = Instant::now();
         let mut inliers = 0u64;
         for (img, depth) in &frames {
             inliers += s.step(img, depth, &k, &[&hand[..]]).inliers as u64;
         }
         let dt = t.elapsed().as_secs_f64();
-        println!("{:<44} {:>8.1} f/s {:>9.1} ms   (mean inliers {})", format!("stabilise, points = {points}, ICP {}", if icp { "on" } else { "off" }), n as f64 / dt, dt / n as f64 * 1e3, inliers / n as u64);
+        println!("{:<44} {:>8.1} f/s {:>9.1} ms   (mean inliers {})", format!("stabilise, points = {points}, ICP {}{}", if icp { "on" } else { "off" }, if moving { " + moving mask" } else { "" }), n as f64 / dt, dt / n as f64 * 1e3, inliers / n as u64);
     }
     let p = LkParams::default();
     let t = Instant::now();

@@ -8,7 +8,11 @@
 //!   `edge_margin_px` inside it, off depth silhouettes (in flat-shaded scenes most corners are
 //!   occlusion junctions, which no fixed 3D point stays under). The paper's CLIPSeg queries need
 //!   a model that does not ship offline and MediaPipe's person segmentation is not used (it does
-//!   not convert to ONNX); whatever else moves (a carried object) is left to RANSAC;
+//!   not convert to ONNX); whatever else moves (a door, a carried object) is found by the
+//!   moving-region mask ([`moving`]): after a frame's first estimate, the regions whose depth
+//!   no longer fits the first frame under that camera motion (3D residual beyond the depth
+//!   noise, grown as connected regions of a cell grid, with hysteresis in space and time) are
+//!   left out of the tracks, the re-seeding and the ICP fit, and the pose is fitted again;
 //! - tracks are pyramidal Lucas–Kanade with a forward–backward check ([`lk`]), seeded on
 //!   Shi–Tomasi corners in the static mask, first on the `planes` dominant depth planes (RANSAC
 //!   on the back-projected depth: table, wall, floor), then anywhere else in the mask;
@@ -16,6 +20,11 @@
 //!   Kabsch over the inliers), and keyframes chain to the first frame. A new keyframe is taken,
 //!   and the lost points re-seeded, once fewer than `keyframe_fraction` of its points remain
 //!   inliers, so drift grows with the number of keyframes, not of frames.
+//!
+//! - ICP starts from the tracked estimate and, with the moving mask, also from the last pose
+//!   (tracked points on a mover that fills the view agree with each other, not with the room);
+//!   the fit explaining more of the depth wins where the depth constrains all six directions,
+//!   or where too few points carried the tracked estimate (`weak_track_inliers`).
 //!
 //! A frame whose fit fails (too few tracked points, no consensus) keeps the previous pose, reports
 //! 0 inliers and becomes a keyframe, so the clip still gets a trajectory.
@@ -35,15 +44,19 @@
 pub mod icp;
 pub mod lk;
 pub mod mask;
+pub mod moving;
+
+use std::borrow::Cow;
 
 use nalgebra::Point3;
 use rpx_core::camera::CameraIntrinsics;
 use rpx_core::geometry::{kabsch, ransac, ransac_rigid, Plane, PlaneEstimator, Pose, RansacParams};
 use rpx_core::index::skill::{CameraTrajectoryDoc, SKILL_FORMAT};
 
-use self::icp::{align, DepthFrame, IcpParams};
+use self::icp::{align, residuals, DepthFrame, IcpParams};
 use self::lk::{good_features, track_forward_backward, GrayImage, LkParams, Pyramid};
 use self::mask::{erode, static_mask, HandMask};
+use self::moving::{MovingMask, MovingParams};
 use super::clips::ClipSpan;
 use super::hands::landmarks_input;
 use super::ingest::FrameIndex;
@@ -71,6 +84,9 @@ static PARAMS: &[ParamSpec] = &[
     ParamSpec { name: "icp_max_dist_m", kind: ParamKind::Float, default: "0.1", doc: "ICP: association gate of the first iteration (must exceed the image-based estimate's error)" },
     ParamSpec { name: "icp_min_dist_m", kind: ParamKind::Float, default: "0.01", doc: "ICP: the gate halves every iteration down to this" },
     ParamSpec { name: "icp_min_overlap", kind: ParamKind::Float, default: "0.2", doc: "ICP: a fit explaining less of the frame than this is not used (the image-based pose stays)" },
+    ParamSpec { name: "moving", kind: ParamKind::Bool, default: "true", doc: "moving-region mask (with icp): regions whose depth no longer fits the reference under the estimated camera motion are left out of the tracks and the depth fit, and the pose re-fitted" },
+    ParamSpec { name: "moving_min_residual_m", kind: ParamKind::Float, default: "0.015", doc: "moving mask: a point moved when its point-to-plane residual exceeds this (or 3 σ of the depth noise, 0.003 z² m, where larger)" },
+    ParamSpec { name: "moving_max_fraction", kind: ParamKind::Float, default: "0.5", doc: "moving mask: a mask over more of the frame's observed cells than this is not taken (the estimate followed the mover)" },
     ParamSpec { name: "icp_keyframe_overlap", kind: ParamKind::Float, default: "0.2", doc: "ICP: below this overlap with the reference, the frame becomes the new ICP reference (at or below icp_min_overlap: the clip's first frame stays the reference, which measured best: every switch adds the new reference's error)" },
 ];
 
@@ -99,6 +115,8 @@ pub struct StabiliseParams {
     pub icp_min_overlap: f64,
     /// Below this overlap with its reference, a frame becomes the ICP reference.
     pub icp_keyframe_overlap: f64,
+    /// Moving-region mask ([`moving`]); `None`: off.
+    pub moving: Option<MovingParams>,
 }
 
 impl Default for StabiliseParams {
@@ -119,6 +137,7 @@ impl Default for StabiliseParams {
             icp_points: 20000,
             icp_min_overlap: 0.2,
             icp_keyframe_overlap: 0.2,
+            moving: Some(MovingParams::default()),
         }
     }
 }
@@ -136,6 +155,8 @@ pub struct FramePose {
     pub refined: bool,
     /// ICP inlier depth points (0 without a refinement).
     pub icp_inliers: u32,
+    /// Fraction of the frame's observed grid cells in moving regions (0 without the mask).
+    pub dynamic_fraction: f32,
 }
 
 struct Track {
@@ -154,6 +175,8 @@ pub struct Stabiliser {
     last_pose: Pose,
     /// ICP reference: a frame's static depth and its pose in the first frame.
     reference: Option<(DepthFrame, Pose)>,
+    /// Moving regions of the last frame (with ICP and [`StabiliseParams::moving`]).
+    moving: Option<MovingMask>,
     frame: u64,
 }
 
@@ -228,7 +251,12 @@ fn lift(k: &CameraIntrinsics, u: f32, v: f32, z: f32) -> Point3<f64> {
 
 impl Stabiliser {
     pub fn new(params: StabiliseParams) -> Self {
-        Stabiliser { params, prev: None, tracks: vec![], seeded: 0, key_pose: Pose::identity(), last_pose: Pose::identity(), reference: None, frame: 0 }
+        Stabiliser { params, prev: None, tracks: vec![], seeded: 0, key_pose: Pose::identity(), last_pose: Pose::identity(), reference: None, moving: None, frame: 0 }
+    }
+
+    /// The moving regions found up to the last frame (`None` without ICP or the moving mask).
+    pub fn moving_mask(&self) -> Option<&MovingMask> {
+        self.moving.as_ref()
     }
 
     /// The next frame: grey image, depth in metres (0 = none), intrinsics, and each hand's 2D
@@ -251,17 +279,23 @@ impl Stabiliser {
             self.reseed(&pyr, depth_m, k, &hand);
             self.prev = Some(pyr);
             self.reference = depth_frame.map(|d| (d, Pose::identity()));
+            self.moving = self.params.moving.as_ref().filter(|_| self.params.icp.is_some()).map(|mp| MovingMask::new(w, h, mp));
             let n = self.tracks.len() as u32;
-            return FramePose { pose: Pose::identity(), tracked: n, inliers: n, held: false, refined: false, icp_inliers: 0 };
+            return FramePose { pose: Pose::identity(), tracked: n, inliers: n, held: false, refined: false, icp_inliers: 0, dynamic_fraction: 0.0 };
         };
+        // What moved in the previous frame (grown by what it can move in one frame) is left out
+        // of this frame's tracks and depth fit.
+        let dilate = p.moving.as_ref().map_or(0, |mp| mp.dilate_cells);
+        let prior: Option<Vec<bool>> = self.moving.as_ref().filter(|m| m.width == w && m.height == h && !m.is_empty()).map(|m| m.pixels(dilate));
         let pts: Vec<[f32; 2]> = self.tracks.iter().map(|t| t.px).collect();
         let moved = track_forward_backward(&prev, &pyr, &pts, &p.lk);
-        // Survivors off the hand, with depth: (track index, new pixel, point in this frame).
+        // Survivors off the hand and the moving regions, with depth: (track index, new pixel,
+        // point in this frame).
         let mut cur: Vec<(usize, [f32; 2], Point3<f64>)> = Vec::with_capacity(pts.len());
         for (i, q) in moved.iter().enumerate() {
             let Some(q) = *q else { continue };
             let (xi, yi) = (q[0].round() as usize, q[1].round() as usize);
-            if xi >= w || yi >= h || hand[yi * w + xi] {
+            if xi >= w || yi >= h || hand[yi * w + xi] || prior.as_ref().is_some_and(|m| m[yi * w + xi]) {
                 continue;
             }
             if let Some(z) = depth_at(depth_m, w, h, q[0], q[1], p.min_depth_m, p.max_depth_m) {
@@ -278,14 +312,56 @@ impl Stabiliser {
             None => self.last_pose,
         };
         let keyframe_fraction = p.keyframe_fraction;
-        let refined = self.refine(depth_frame, &guess);
+        let fit_frame: Option<Cow<'_, DepthFrame>> = match (&depth_frame, &prior) {
+            (Some(d), Some(m)) => Some(Cow::Owned(d.without(m))),
+            (d, _) => d.as_ref().map(Cow::Borrowed),
+        };
+        // Two starts for ICP, the tracked points' estimate and the last pose (the points may
+        // have followed a mover): the fit explaining more of the frame's depth wins. Along a
+        // direction the depth leaves free (a lone plane) each fit keeps its start and explains
+        // the depth as well as the other, so there the count decides only when the points are
+        // too few to outvote a mover (`weak_track_inliers`); otherwise the tracked estimate stays.
+        let last = self.last_pose;
+        let weak_tracks = fit.as_ref().map_or(0, |(_, m)| m.iter().filter(|&&b| b).count()) < p.moving.as_ref().map_or(0, |mp| mp.weak_track_inliers);
+        let mut refined = fit_frame.as_ref().and_then(|d| {
+            let a = self.refine(d, &guess);
+            let moved = (guess.translation.vector - last.translation.vector).norm() > 0.002 || guess.rotation.angle_to(&last.rotation) > 0.2f64.to_radians();
+            let b = if moved && self.params.moving.is_some() { self.refine(d, &last) } else { None };
+            match (a, b) {
+                (Some(a), Some(b)) => Some(if (weak_tracks || (a.2 == 0 && b.2 == 0)) && b.1 > a.1 { b } else { a }),
+                (a, b) => a.or(b),
+            }
+        });
+        // The moving regions of this frame, from the residuals of all its static depth against
+        // the reference under the estimate; where they grew, the pose is fitted again without.
+        let mut blocked = hand;
+        if let (Some(mask), Some(full), Some((pose, _, _))) = (self.moving.take(), &depth_frame, &refined) {
+            let next = self.update_moving(mask, full, pose);
+            if !next.is_empty() {
+                let px = next.pixels(dilate);
+                let was = |i: usize| prior.as_ref().is_some_and(|q| q[i]);
+                let newly = full.surfels.iter().zip(&px).enumerate().filter(|(i, (s, m))| s.is_some() && **m && !was(*i)).count();
+                if newly * 100 >= full.count {
+                    if let Some(again) = self.refine(&full.without(&px), pose) {
+                        refined = Some(again);
+                    }
+                }
+                for (b, m) in blocked.iter_mut().zip(&px) {
+                    *b |= *m;
+                }
+            }
+            self.moving = Some(next);
+        }
+        let dynamic_fraction = self.moving.as_ref().map_or(0.0, |m| m.fraction());
         let icp_inliers = refined.as_ref().map_or(0, |r| r.1);
         let result = match fit {
             Some((t_key_cur, inlier_mask)) => {
                 let pose = refined.as_ref().map_or(self.key_pose * t_key_cur, |r| r.0);
                 let mut kept = Vec::with_capacity(cur.len());
                 for (&(i, q, pc), &inl) in cur.iter().zip(&inlier_mask) {
-                    if inl {
+                    let (xi, yi) = (q[0].round() as usize, q[1].round() as usize);
+                    // Inliers that fell into a moving region found in this frame go too.
+                    if inl && !blocked[yi * w + xi] {
                         kept.push((Track { px: q, anchor: self.tracks[i].anchor }, pc));
                     }
                 }
@@ -294,11 +370,11 @@ impl Stabiliser {
                     // New keyframe: surviving points re-anchored in this frame, the rest re-seeded.
                     self.key_pose = pose;
                     self.tracks = kept.into_iter().map(|(t, pc)| Track { px: t.px, anchor: pc }).collect();
-                    self.reseed(&pyr, depth_m, k, &hand);
+                    self.reseed(&pyr, depth_m, k, &blocked);
                 } else {
                     self.tracks = kept.into_iter().map(|(t, _)| t).collect();
                 }
-                FramePose { pose, tracked, inliers: inliers as u32, held: false, refined: refined.is_some(), icp_inliers }
+                FramePose { pose, tracked, inliers: inliers as u32, held: false, refined: refined.is_some(), icp_inliers, dynamic_fraction }
             }
             None => {
                 // No point consensus: the depth alone may still place the frame; the points are
@@ -306,8 +382,8 @@ impl Stabiliser {
                 let pose = refined.as_ref().map_or(self.last_pose, |r| r.0);
                 self.key_pose = pose;
                 self.tracks.clear();
-                self.reseed(&pyr, depth_m, k, &hand);
-                FramePose { pose, tracked, inliers: 0, held: refined.is_none(), refined: refined.is_some(), icp_inliers }
+                self.reseed(&pyr, depth_m, k, &blocked);
+                FramePose { pose, tracked, inliers: 0, held: refined.is_none(), refined: refined.is_some(), icp_inliers, dynamic_fraction }
             }
         };
         self.last_pose = result.pose;
@@ -315,26 +391,37 @@ impl Stabiliser {
         result
     }
 
+    /// The moving-region mask after this frame: `mask` (the previous frame's) updated from the
+    /// residuals of `full` (all of the frame's static depth) against the ICP reference at `pose`.
+    fn update_moving(&self, mask: MovingMask, full: &DepthFrame, pose: &Pose) -> MovingMask {
+        let (Some(mp), Some(ip), Some((reference, ref_pose))) = (&self.params.moving, &self.params.icp, &self.reference) else { return mask };
+        if mask.width != full.width || mask.height != full.height {
+            return mask;
+        }
+        let ip = IcpParams { stride: icp_stride(full.width, full.height, self.params.icp_points), ..ip.clone() };
+        let res = residuals(reference, full, &(ref_pose.inverse() * pose), &ip);
+        mask.update(&res, mp).0
+    }
+
     /// ICP of this frame's static depth against the reference from `guess` (pose in the first
     /// frame): the refined pose and its inlier count, or `None` when there is no depth, the fit
     /// fails or explains too little of the frame. A frame that overlaps its reference by less
-    /// than `icp_keyframe_overlap` becomes the reference.
-    fn refine(&mut self, current: Option<DepthFrame>, guess: &Pose) -> Option<(Pose, u32)> {
+    /// than `icp_keyframe_overlap` becomes the reference. Also: the directions left at the guess.
+    fn refine(&mut self, current: &DepthFrame, guess: &Pose) -> Option<(Pose, u32, usize)> {
         let p = &self.params;
         let ip = p.icp.as_ref()?;
-        let current = current?;
         let (w, h) = (current.width, current.height);
         let ip = IcpParams { stride: icp_stride(w, h, p.icp_points), ..ip.clone() };
         let Some((reference, ref_pose)) = &self.reference else {
-            self.reference = Some((current, *guess));
+            self.reference = Some((current.clone(), *guess));
             return None;
         };
-        let fit = align(reference, &current, &(ref_pose.inverse() * guess), &ip).ok().filter(|f| f.overlap() >= p.icp_min_overlap)?;
+        let fit = align(reference, current, &(ref_pose.inverse() * guess), &ip).ok().filter(|f| f.overlap() >= p.icp_min_overlap)?;
         let pose = ref_pose * fit.pose;
         if fit.overlap() < p.icp_keyframe_overlap {
-            self.reference = Some((current, pose));
+            self.reference = Some((current.clone(), pose));
         }
-        Some((pose, fit.inliers as u32))
+        Some((pose, fit.inliers as u32, fit.degenerate_dims))
     }
 
     /// `T_key_cur` (p_key = T · p_cur) and which correspondences are inliers.
@@ -410,7 +497,9 @@ impl Stage for Stabilise {
         // 3: the arm is masked along with the hand; seeds keep `edge_margin_px` off silhouettes.
         // 4: point-to-plane ICP of the static depth refines every pose (`icp`); frames where
         //    the device reports no hand mask the nearest reported hands of the clip.
-        4
+        // 5: moving-region mask (`moving`): what no longer fits the first frame under the
+        //    estimated motion is left out of tracks and ICP, and the pose re-fitted.
+        5
     }
     fn doc(&self) -> &'static str {
         "camera pose of every clip frame relative to the first: static mask, LK point tracks, depth, RANSAC SE(3), point-to-plane ICP"
@@ -511,6 +600,10 @@ fn stabilise_params(ctx: &StageContext<'_>) -> Result<StabiliseParams, StageErro
             "stages.stabilise: points ({points}) >= 8, ransac_iterations ({iters}) >= 1, levels ({levels}) in 1..=8, window ({window}) odd >= 3, inlier_m ({inlier_m}) > 0, keyframe_fraction ({frac}) in 0..=1, planes ({planes}) in 0..=8, edge_margin_px ({edge}) in 0..=16"
         )));
     }
+    let (moving_min, moving_max) = (ctx.f64("moving_min_residual_m")?, ctx.f64("moving_max_fraction")?);
+    if !(moving_min > 0.0) || !(0.0..=1.0).contains(&moving_max) {
+        return Err(StageError::failed(format!("stages.stabilise: moving_min_residual_m ({moving_min}) > 0, moving_max_fraction ({moving_max}) in 0..=1")));
+    }
     let (min_depth_m, max_depth_m) = (ctx.f64("min_depth_m")? as f32, ctx.f64("max_depth_m")? as f32);
     let lk = LkParams { window: window as usize, levels: levels as usize, max_fb_error: ctx.f64("max_fb_px")? as f32, ..LkParams::default() };
     Ok(StabiliseParams {
@@ -536,6 +629,7 @@ fn stabilise_params(ctx: &StageContext<'_>) -> Result<StabiliseParams, StageErro
         icp_points: icp_points as usize,
         icp_min_overlap: icp_overlap,
         icp_keyframe_overlap: icp_key,
+        moving: ctx.bool("moving")?.then(|| MovingParams { min_residual_m: moving_min, max_fraction: moving_max, ..MovingParams::default() }),
     })
 }
 
@@ -578,6 +672,91 @@ mod tests {
             worst = worst.max((r.pose.translation.vector - truth.translation.vector).norm());
         }
         assert!(worst < 0.003, "translation error {worst} m");
+    }
+
+    /// A room (floor y = 0.5, back wall z = 1.6, side walls x = −0.7 and x = 0.8; camera y down)
+    /// with a door 0.55 m wide, hinged on the vertical line x = −0.3, z = 0.9 and swung `theta`
+    /// towards the camera (0: closed, parallel to the back wall), each surface with its own
+    /// texture (the door's moves with it), seen by a camera at `pose` (first ← current).
+    fn render_door(k: &CameraIntrinsics, pose: &Pose, theta: f64) -> (GrayImage, Vec<f32>) {
+        let (w, h) = (k.width as usize, k.height as usize);
+        let mut depth = vec![0f32; w * h];
+        let hinge = Vector3::new(-0.3, 0.0, 0.9);
+        let along = Vector3::new(theta.cos(), 0.0, -theta.sin());
+        let normal = Vector3::new(theta.sin(), 0.0, theta.cos());
+        let o = pose.translation.vector;
+        let img = GrayImage::from_fn(w, h, |u, v| {
+            let d = pose.rotation * Vector3::new((u as f64 - k.cx) / k.fx, (v as f64 - k.cy) / k.fy, 1.0);
+            let (mut best, mut shade) = (f64::INFINITY, 0.0);
+            let mut hit = |n: Vector3<f64>, c: f64, tex: &dyn Fn(Vector3<f64>) -> Option<f64>| {
+                let den = n.dot(&d);
+                if den.abs() > 1e-9 {
+                    let s = (c - n.dot(&o)) / den;
+                    if s > 0.0 && s < best {
+                        if let Some(g) = tex(o + s * d) {
+                            best = s;
+                            shade = g;
+                        }
+                    }
+                }
+            };
+            let wall = |a: f64, b: f64| Some(110.0 + 45.0 * (17.0 * a).sin() * (13.0 * b).cos() + 35.0 * (47.0 * a + 3.0).sin() * (41.0 * b + 1.0).sin());
+            hit(Vector3::y(), 0.5, &|p| wall(p.x, p.z));
+            hit(Vector3::z(), 1.6, &|p| wall(p.x + 5.0, p.y));
+            hit(Vector3::x(), -0.7, &|p| wall(p.z + 9.0, p.y));
+            hit(Vector3::x(), 0.8, &|p| wall(p.z - 7.0, p.y));
+            hit(normal, normal.dot(&hinge), &|p| {
+                let (a, y) = ((p - hinge).dot(&along), p.y);
+                ((0.0..=0.55).contains(&a) && (-0.45..=0.5).contains(&y)).then(|| 130.0 + 60.0 * (29.0 * a).sin() * (31.0 * y).sin() + 30.0 * (67.0 * a + 2.0).cos())
+            });
+            depth[v * w + u] = ((best * 1000.0).round() / 1000.0) as f32;
+            shade as f32
+        });
+        (img, depth)
+    }
+
+    #[test]
+    fn a_large_door_swinging_shut_does_not_move_the_camera() {
+        // The camera moves 4 cm and turns 2.5° while the door, swung 60° open in the first frame
+        // (at rest there, as doors are when a clip starts), closes to 5° from frame 3 on: in the
+        // last frames it fills about half of the view. Once it moves it no longer fits the first
+        // frame; without the mask its tracks and depth pull the estimate by millimetres as it
+        // starts (Tukey weights drop it only once it is far off); with the mask it is found in
+        // the frame where it starts and left out from the next.
+        let k = CameraIntrinsics::pinhole(160, 120, 140.0, 140.0, 79.5, 59.5);
+        let n = 16;
+        let run = |params: StabiliseParams| {
+            let mut s = Stabiliser::new(params);
+            // Worst translation (m) and rotation (°) error after the door's first moving frame,
+            // and the largest moving fraction.
+            let mut worst = (0f64, 0f64, 0f32);
+            for i in 0..n {
+                let a = i as f64 / (n - 1) as f64;
+                let truth = pose_from_axis_angle(Vector3::new(0.02 * a, -0.035 * a, 0.01 * a), Vector3::new(0.025 * a, -0.01 * a, 0.03 * a));
+                let door = if i < 3 { 1.05 } else { 1.05 - 0.96 * smooth((i - 3) as f64 / (n - 4) as f64) };
+                let (img, depth) = render_door(&k, &truth, door);
+                let r = s.step(&img, &depth, &k, &[]);
+                assert!(!r.held, "frame {i}");
+                if i > 4 {
+                    worst.0 = worst.0.max((r.pose.translation.vector - truth.translation.vector).norm());
+                    worst.1 = worst.1.max(r.pose.rotation.angle_to(&truth.rotation).to_degrees());
+                }
+                worst.2 = worst.2.max(r.dynamic_fraction);
+            }
+            worst
+        };
+        let with = run(StabiliseParams { points: 150, ..Default::default() });
+        let without = run(StabiliseParams { points: 150, moving: None, ..Default::default() });
+        assert!(with.0 < 0.001 && with.1 < 0.05, "with the moving mask: {:.2} mm {:.3}°", with.0 * 1e3, with.1);
+        assert!(with.2 > 0.3, "the door is found moving: {}", with.2);
+        assert!(without.0 > 0.005, "without the mask the door pulls the estimate: {:.2} mm", without.0 * 1e3);
+        assert_eq!(without.2, 0.0);
+    }
+
+    /// Minimum-jerk progress on [0, 1].
+    fn smooth(t: f64) -> f64 {
+        let t = t.clamp(0.0, 1.0);
+        t * t * t * (10.0 - 15.0 * t + 6.0 * t * t)
     }
 
     #[test]

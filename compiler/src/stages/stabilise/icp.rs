@@ -181,6 +181,21 @@ impl DepthFrame {
         DepthFrame { width: w, height: h, intrinsics: *k, surfels, count }
     }
 
+    /// A copy without the surfels where `exclude` is true (same size; a mask of another size
+    /// excludes nothing): the frame's depth with its moving regions left out of a fit.
+    pub fn without(&self, exclude: &[bool]) -> DepthFrame {
+        let mut out = self.clone();
+        if exclude.len() == out.surfels.len() {
+            for (s, &x) in out.surfels.iter_mut().zip(exclude) {
+                if x && s.is_some() {
+                    *s = None;
+                    out.count -= 1;
+                }
+            }
+        }
+        out
+    }
+
     /// The surfel under the pixel nearest to the projection of `q` (reference camera frame).
     #[inline]
     fn lookup(&self, q: &Vector3<f64>) -> Option<&([f32; 3], [f32; 3])> {
@@ -326,6 +341,53 @@ pub fn align(reference: &DepthFrame, current: &DepthFrame, init: &Pose, p: &IcpP
         gate = (gate * 0.5).max(p.min_dist_m);
     }
     Ok(fit)
+}
+
+/// One sampled current-frame surfel's agreement with the reference under a pose.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Residual {
+    /// Pixel of the current frame.
+    pub x: u32,
+    pub y: u32,
+    /// Depth of the current point (metres).
+    pub z: f32,
+    /// |n_ref · (T p_cur − p_ref)| (metres), or infinity where the normals disagree by more than
+    /// `max_normal_deg` (another surface); `None` where the point projects onto no reference
+    /// surfel (outside the reference view, onto the masked hand, a hole): no evidence either way.
+    pub r: Option<f32>,
+}
+
+/// Residuals of every `stride`-th surfel of `current` against `reference` at `t` (`T_ref_cur`),
+/// with the same projective association as [`align`] but no gate: what the moving-region mask
+/// reads (a point far from the reference surface under the camera's motion moved, or was
+/// hidden in the reference).
+pub fn residuals(reference: &DepthFrame, current: &DepthFrame, t: &Pose, p: &IcpParams) -> Vec<Residual> {
+    let mut out = Vec::new();
+    if reference.width != current.width || reference.height != current.height {
+        return out;
+    }
+    let stride = p.stride.max(1);
+    let cos_max = p.max_normal_deg.to_radians().cos();
+    let rot = t.rotation.to_rotation_matrix();
+    let tr = t.translation.vector;
+    let (w, h) = (current.width, current.height);
+    for y in (0..h).step_by(stride) {
+        for x in (0..w).step_by(stride) {
+            let Some((pc, nc)) = &current.surfels[y * w + x] else { continue };
+            let q = rot * Vector3::new(pc[0] as f64, pc[1] as f64, pc[2] as f64) + tr;
+            let r = reference.lookup(&q).map(|(pr, nr)| {
+                let nr = Vector3::new(nr[0] as f64, nr[1] as f64, nr[2] as f64);
+                let nq = rot * Vector3::new(nc[0] as f64, nc[1] as f64, nc[2] as f64);
+                if nq.dot(&nr) < cos_max {
+                    f32::INFINITY
+                } else {
+                    nr.dot(&(q - Vector3::new(pr[0] as f64, pr[1] as f64, pr[2] as f64))).abs() as f32
+                }
+            });
+            out.push(Residual { x: x as u32, y: y as u32, z: pc[2], r });
+        }
+    }
+    out
 }
 
 #[cfg(test)]

@@ -4,7 +4,8 @@
 //!
 //! The paper segments static parts with CLIPSeg ("floor", "wall", "table" minus "arm", "hand",
 //! "person"); no such model ships offline and MediaPipe's person segmentation does not convert to
-//! ONNX (MODELS.md), so moving parts other than the hand are left to the RANSAC fit to reject.
+//! ONNX (MODELS.md), so moving parts other than the hand are found from the geometry instead
+//! ([`super::moving`]).
 //!
 //! ```
 //! use rpx_compiler::stages::stabilise::mask::HandMask;
