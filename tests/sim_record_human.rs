@@ -61,16 +61,36 @@ fn recording_is_readable_and_ground_truth_matches_the_render() {
     let mut segments: Vec<TaskSegment> = Vec::new();
     let mut gt_hands: HashMap<u64, HandsSample> = HashMap::new();
     let mut gt_poses = 0;
+    let mut cameras: HashMap<u64, rpx_core::recording::StampedPose> = HashMap::new();
+    let mut objects: HashMap<u64, rpx_core::recording::ObjectPoses> = HashMap::new();
     for g in GroundTruthReader::open(&path).unwrap() {
         match g.unwrap() {
             GroundTruth::Task(s) => segments.push(s),
             GroundTruth::Hands(h) => {
                 gt_hands.insert(h.timestamp_ns, h);
             }
-            GroundTruth::CameraPose(_) => gt_poses += 1,
-            GroundTruth::Objects(_) => {}
+            GroundTruth::CameraPose(p) => {
+                gt_poses += 1;
+                cameras.insert(p.timestamp_ns, p);
+            }
+            GroundTruth::Objects(o) => {
+                objects.insert(o.timestamp_ns, o);
+            }
         }
     }
+    // Where the hand first appears, the can stands on the table at its scene placement, in view:
+    // keypoints and descriptors are computed from that first frame (a world left in the demo's
+    // end state once kept it where the hand had carried it, under the table's edge).
+    let grasp = segments.iter().find(|s| s.label == "grasp the can").expect("a grasp-can segment");
+    let can = objects[&grasp.start_ns].objects.iter().find(|o| o.name == "can").expect("the can's ground-truth pose");
+    let p = can.pose.position;
+    assert!(p[2] > rpx_sim::scene::TABLE_TOP_Z && p[2] < rpx_sim::scene::TABLE_TOP_Z + 0.15, "the can is not on the table at the segment's start: {p:?}");
+    let cam = &cameras[&grasp.start_ns].pose;
+    let (q, t) = (cam.orientation, cam.position);
+    let cam = nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(t[0], t[1], t[2]), nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2])));
+    let c = cam.inverse() * nalgebra::Point3::new(p[0], p[1], p[2]);
+    let k = Recording::open_with(&path, ReadOptions::default()).unwrap().frames().unwrap().next().unwrap().unwrap().intrinsics;
+    assert!(pixel(&k, [c.x as f32, c.y as f32, c.z as f32]).is_some(), "the can is out of view at the segment's start (camera frame {c:?})");
     assert_eq!(segments.len(), 2, "one task segment per demo: {segments:?}");
     let labels: Vec<&str> = segments.iter().map(|s| s.label.as_str()).collect();
     assert!(labels.contains(&"grasp the can") && labels.contains(&"push the rack into the dishwasher"), "{labels:?}");
