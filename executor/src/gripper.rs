@@ -17,6 +17,18 @@
 //!   across the palm (pinky MCP → index MCP), so the two closed fingers sit side by side like the
 //!   human's.
 //! - **push**: as press, on the midpoints of index and middle finger tip, DIP, PIP and MCP.
+//! - **wrap** (power) grasps, an addition behind [`GripperParams::wrap_grasps`]: where the index and middle fingers are curled round an
+//!   object (each tip no further from the wrist than its PIP, [`is_wrap`]), the object lies
+//!   inside the curl, not between index tip and thumb tip, and the paper's rule would close the
+//!   jaws along the thumb (across the top of a can held from the side). A wrapped hand puts the
+//!   grip site on the axis the fingers curl about (a circle fit to the knuckles and finger
+//!   joints), approaches along the fingers (wrist → middle MCP) and closes
+//!   across that axis. Over a trajectory ([`hands_to_gripper`]) the gripper then moves
+//!   rigidly with the palm: the wrap pose at the middle of the longest wrapped run, expressed in
+//!   the palm's frame, is carried by every pose's palm, closed during that run and open after
+//!   it — so the jaws hold the object as the palm did. Before the run the gripper waits, open,
+//!   at the hold's first pose: the hand arrives palm first, along the jaws' closing axis, which
+//!   would push the object with a jaw, so the robot's own approach replaces it.
 //!
 //! ```
 //! use rpx_core::hand::{HandJoint, HandPose, Handedness};
@@ -72,11 +84,16 @@ pub struct GripperParams {
     /// Below this tip distance the tip axis is too short to trust; the grasp axis is then taken
     /// from index DIP and thumb IP instead, metres.
     pub min_tip_distance: f64,
+    /// Map grasps whose fingers wrap round the object as wrap grasps (module docs). Off by
+    /// default: in the simulated scenes it avoids the wrist-under-the-table refusals of side
+    /// grasps but does not yet lift the can (README, Status).
+    #[serde(default)]
+    pub wrap_grasps: bool,
 }
 
 impl Default for GripperParams {
     fn default() -> Self {
-        Self { approach_offset: 0.01, base_distance: 0.10, min_tip_distance: 0.005 }
+        Self { approach_offset: 0.01, base_distance: 0.10, min_tip_distance: 0.005, wrap_grasps: false }
     }
 }
 
@@ -105,9 +122,100 @@ pub fn hand_to_gripper(hand: &HandPose, kind: Interaction, params: &GripperParam
     map_one(0, hand, kind, params)
 }
 
-/// Map a hand trajectory; an error names the offending pose's index.
+/// Map a hand trajectory; an error names the offending pose's index. Grasps whose hand wraps
+/// round the object are mapped as wrap grasps (module docs).
 pub fn hands_to_gripper(hands: &[HandPose], kind: Interaction, params: &GripperParams) -> Result<Vec<GripperPose>, GripperError> {
-    hands.iter().enumerate().map(|(i, h)| map_one(i, h, kind, params)).collect()
+    let mapped: Vec<GripperPose> = hands.iter().enumerate().map(|(i, h)| map_one(i, h, kind, params)).collect::<Result<_, _>>()?;
+    if kind != Interaction::Grasp || !params.wrap_grasps {
+        return Ok(mapped);
+    }
+    let wrapped: Vec<bool> = hands.iter().map(is_wrap).collect();
+    // The longest run of wrapped poses: the hold.
+    let (mut best, mut run) = ((0, 0), (0, 0));
+    for (i, &w) in wrapped.iter().enumerate() {
+        run = if w { (if run.1 == i { run.0 } else { i }, i + 1) } else { (i + 1, i + 1) };
+        if run.1 - run.0 > best.1 - best.0 {
+            best = run;
+        }
+    }
+    // A wrap for less than three poses is a hand passing through a curled shape, not a hold.
+    if best.1 - best.0 < 3 {
+        return Ok(mapped);
+    }
+    let k = (best.0 + best.1) / 2;
+    let (Some(palm_k), Some(mut wrap)) = (palm_frame(&hands[k]), wrap_pose(&hands[k])) else {
+        return Ok(mapped);
+    };
+    wrap.translation.vector += wrap.rotation * Vector3::new(0.0, 0.0, params.approach_offset);
+    let in_palm = palm_k.inverse() * wrap;
+    let carried: Vec<GripperPose> = hands
+        .iter()
+        .zip(mapped)
+        .enumerate()
+        .map(|(i, (h, m))| match palm_frame(h) {
+            Some(palm) => GripperPose { pose: palm * in_palm, opening: if (best.0..best.1).contains(&i) { 0.0 } else { 1.0 } },
+            None => m,
+        })
+        .collect();
+    // The hand reaches the object palm first, i.e. along the jaws' closing axis, which would
+    // push the object away with one jaw: until the hold the gripper waits, open, at the hold's
+    // first pose, which the planner's own approach (down the table normal) reaches.
+    let first_hold = carried[best.0].pose;
+    Ok(carried.into_iter().enumerate().map(|(i, g)| if i < best.0 { GripperPose { pose: first_hold, opening: 1.0 } } else { g }).collect())
+}
+
+/// Whether the index and middle fingers are curled round something: each tip no further from
+/// the wrist than its PIP joint (an open or pinching finger reaches well past its PIP).
+pub fn is_wrap(hand: &HandPose) -> bool {
+    let w = hand.point(HandJoint::Wrist);
+    let curled = |tip: HandJoint, pip: HandJoint| (hand.point(tip) - w).norm() <= WRAP_TIP_TO_PIP * (hand.point(pip) - w).norm();
+    curled(HandJoint::IndexTip, HandJoint::IndexPip) && curled(HandJoint::MiddleTip, HandJoint::MiddlePip)
+}
+
+/// Largest tip-to-wrist / PIP-to-wrist distance ratio of a curled finger (a relaxed open finger
+/// is about 1.3, one wrapped round a can about 1.0–1.1).
+const WRAP_TIP_TO_PIP: f64 = 1.15;
+
+/// The palm's frame: origin at the wrist, x towards the index MCP, z the palm normal (index MCP
+/// × pinky MCP about the wrist), y completing it. None for a degenerate hand.
+fn palm_frame(hand: &HandPose) -> Option<Pose> {
+    let w = hand.point(HandJoint::Wrist);
+    let a = (hand.point(HandJoint::IndexMcp) - w).try_normalize(1e-9)?;
+    let b = hand.point(HandJoint::PinkyMcp) - w;
+    let z = a.cross(&b).try_normalize(1e-9)?;
+    let y = z.cross(&a);
+    let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[a, y, z]));
+    Some(Pose::from_parts(Translation3::from(w.coords), UnitQuaternion::from_rotation_matrix(&r)))
+}
+
+/// The gripper pose of a wrapped hand (module docs), before the approach offset. The fingers
+/// curl about the line through the knuckles (index MCP → pinky MCP): the object's axis. Its
+/// centre is the circle through the knuckles and the index, middle and ring joints seen along
+/// that line (an algebraic least-squares fit, Kåsa's); the jaws close across it, perpendicular to
+/// the fingers' direction (wrist → middle MCP), which is the approach.
+fn wrap_pose(hand: &HandPose) -> Option<Pose> {
+    use HandJoint::*;
+    let axis = (hand.point(PinkyMcp) - hand.point(IndexMcp)).try_normalize(1e-9)?;
+    let along = hand.point(MiddleMcp) - hand.point(Wrist);
+    let z = (along - axis * axis.dot(&along)).try_normalize(1e-6)?;
+    let y = axis.cross(&z);
+    let x = y.cross(&z);
+    let ring = [IndexMcp, MiddleMcp, RingMcp, PinkyMcp, IndexPip, IndexDip, IndexTip, MiddlePip, MiddleDip, MiddleTip, RingPip, RingDip, RingTip];
+    let pts: Vec<Vector3<f64>> = ring.iter().map(|j| hand.point(*j).coords).collect();
+    // Circle u² + v² + D u + E v + F = 0 in the plane across the axis.
+    let a = nalgebra::DMatrix::from_fn(pts.len(), 3, |r, c| [pts[r].dot(&z), pts[r].dot(&y), 1.0][c]);
+    let rhs = nalgebra::DVector::from_fn(pts.len(), |r, _| -(pts[r].dot(&z).powi(2) + pts[r].dot(&y).powi(2)));
+    let sol = a.svd(true, true).solve(&rhs, 1e-12).ok()?;
+    let (uc, vc) = (-0.5 * sol[0], -0.5 * sol[1]);
+    let radius = (uc * uc + vc * vc - sol[2]).max(0.0).sqrt();
+    // Joints on no sensible circle (a flat or fist-closed hand): no wrap pose.
+    if !(0.01..=0.10).contains(&radius) {
+        return None;
+    }
+    let w = pts.iter().map(|p| p.dot(&axis)).sum::<f64>() / pts.len() as f64;
+    let centre = z * uc + y * vc + axis * w;
+    let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
+    Some(Pose::from_parts(Translation3::from(centre), UnitQuaternion::from_rotation_matrix(&r)))
 }
 
 fn map_one(index: usize, hand: &HandPose, kind: Interaction, params: &GripperParams) -> Result<GripperPose, GripperError> {
@@ -294,6 +402,66 @@ mod tests {
             pts[j.index()] = g * local(j);
         }
         HandPose::from_points(Handedness::Right, &pts)
+    }
+
+    /// A right hand wrapped round a vertical can of radius 33 mm at the origin (palm on its −y
+    /// side, fingers along +x curled round to +y), moved by `t`; `curl` 0 opens the fingers
+    /// straight along +x.
+    fn wrapped_hand(t: &Pose, curl: bool) -> HandPose {
+        let mut h = HandPose::new(rpx_core::hand::Handedness::Right);
+        let mut set = |j: HandJoint, p: [f64; 3]| {
+            let q = t * Point3::new(p[0], p[1], p[2]);
+            h.joints[j.index()] = [q.x as f32, q.y as f32, q.z as f32];
+        };
+        use HandJoint::*;
+        set(Wrist, [-0.10, -0.043, 0.0]);
+        for (mcp, pip, dip, tip, z) in [(IndexMcp, IndexPip, IndexDip, IndexTip, 0.03), (MiddleMcp, MiddlePip, MiddleDip, MiddleTip, 0.01), (RingMcp, RingPip, RingDip, RingTip, -0.01), (PinkyMcp, PinkyPip, PinkyDip, PinkyTip, -0.03)] {
+            set(mcp, [-0.01, -0.043, z]);
+            if curl {
+                set(pip, [0.035, -0.02, z]);
+                set(dip, [0.045, 0.015, z]);
+                set(tip, [0.02, 0.045, z]);
+            } else {
+                set(pip, [0.035, -0.043, z]);
+                set(dip, [0.06, -0.043, z]);
+                set(tip, [0.08, -0.043, z]);
+            }
+        }
+        set(ThumbCmc, [-0.08, -0.03, 0.03]);
+        set(ThumbMcp, [-0.05, -0.03, 0.05]);
+        set(ThumbIp, [-0.03, -0.02, 0.07]);
+        set(ThumbTip, [-0.01, -0.01, 0.075]);
+        h
+    }
+
+    #[test]
+    fn a_hand_wrapped_round_a_can_closes_the_jaws_across_it() {
+        let params = GripperParams { approach_offset: 0.0, wrap_grasps: true, ..GripperParams::default() };
+        for (k, t) in [Pose::identity(), Pose::from_parts(Translation3::new(0.6, -0.1, 0.05), UnitQuaternion::from_euler_angles(0.3, -0.2, 1.1))].into_iter().enumerate() {
+            let can_axis = t.rotation * Vector3::z();
+            let can_centre = t * Point3::origin();
+            assert!(is_wrap(&wrapped_hand(&t, true)) && !is_wrap(&wrapped_hand(&t, false)), "case {k}");
+            // Reach with open fingers, hold for four poses, let go.
+            let hands: Vec<HandPose> = [false, false, true, true, true, true, false].iter().map(|&c| wrapped_hand(&t, c)).collect();
+            let g = hands_to_gripper(&hands, Interaction::Grasp, &params).unwrap();
+            let openings: Vec<f64> = g.iter().map(|p| p.opening).collect();
+            assert_eq!(openings, vec![1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0], "case {k}");
+            let hold = g[3].pose;
+            let off_axis = (hold * Point3::origin() - can_centre).cross(&can_axis).norm();
+            assert!(off_axis < 0.015, "case {k}: grip site {off_axis:.4} m from the can's axis");
+            // Jaws close across the can and approach it from the side, not along its axis.
+            assert!((hold.rotation * Vector3::y()).dot(&can_axis).abs() < 0.2, "case {k}");
+            assert!((hold.rotation * Vector3::z()).dot(&can_axis).abs() < 0.2, "case {k}");
+            // Before the hold the gripper waits, open, at the hold's first pose.
+            assert!(pose_distance(&g[0].pose, &g[2].pose).0 < 1e-9 && pose_distance(&g[0].pose, &g[2].pose).1 < 1e-9, "case {k}");
+        }
+        // Off by default: the paper's mapping.
+        let hands: Vec<HandPose> = (0..5).map(|_| wrapped_hand(&Pose::identity(), true)).collect();
+        let paper = hands_to_gripper(&hands, Interaction::Grasp, &GripperParams::default()).unwrap();
+        assert!(paper.iter().all(|g| g.opening > 0.0));
+        // The paper's pinch mapping (tips apart on the jaws' axis) is not mistaken for a wrap.
+        let pinch = synthetic_hand(&Pose::identity(), 0.05);
+        assert!(!is_wrap(&pinch));
     }
 
     #[test]

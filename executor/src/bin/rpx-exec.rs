@@ -126,6 +126,11 @@ struct Cli {
     /// Override the interaction type the retrieved clips give.
     #[arg(long, value_enum)]
     interaction: Option<InteractionKind>,
+    /// Grasps whose fingers wrap round the object (a power grasp) close the jaws across the
+    /// curl and reach the hold by the robot's own approach, instead of the paper's index-tip /
+    /// thumb-tip rule (rpx_executor::gripper, "wrap"). Experimental: off by default.
+    #[arg(long)]
+    wrap_grasps: bool,
     /// Table height in the robot base frame (m); default: the dominant horizontal plane of the
     /// live depth.
     #[arg(long, allow_negative_numbers = true)]
@@ -245,6 +250,7 @@ fn run(cli: Cli) -> Result<()> {
     });
     cfg.table_height = cli.table_height;
     cfg.table_margin = cli.table_margin;
+    cfg.gripper.wrap_grasps = cli.wrap_grasps;
     cfg.kat.steps = cli.kat_steps;
     cfg.kat.max_tries = cli.kat_tries;
     cfg.kat.augment = cli.kat_augment;
