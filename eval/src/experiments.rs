@@ -137,17 +137,19 @@ impl ConfigRun {
 
 /// Run `spec` on every task in `tasks` for scene seeds `seeds`; progress to stderr.
 pub fn run_config(exec: &Path, spec: &ExecSpec, tasks: &[String], seeds: &[u64], size: (u32, u32)) -> ConfigRun {
+    run_config_with(spec, tasks, seeds, &|task, command, s| {
+        eprintln!("rpx-eval: [{}] rpx-exec {command:?} --scene {task} --seed {s} --imitate {} -z {}", spec.name, spec.imitate, spec.z);
+        run_episode(exec, spec, task, s, size)
+    })
+}
+
+/// Every task × seed of `spec` through `episode(task, command, seed)`, collected into rows.
+pub fn run_config_with(spec: &ExecSpec, tasks: &[String], seeds: &[u64], episode: &dyn Fn(&str, &str, u64) -> Episode) -> ConfigRun {
     let rows = tasks
         .iter()
         .map(|task| {
             let command = TaskKind::parse(task).map(|k| k.command().to_string()).unwrap_or_else(|_| task.clone());
-            let episodes: Vec<Episode> = seeds
-                .iter()
-                .map(|&s| {
-                    eprintln!("rpx-eval: [{}] rpx-exec {command:?} --scene {task} --seed {s} --imitate {} -z {}", spec.name, spec.imitate, spec.z);
-                    run_episode(exec, spec, task, s, size)
-                })
-                .collect();
+            let episodes: Vec<Episode> = seeds.iter().map(|&s| episode(task, &command, s)).collect();
             let ok = episodes.iter().filter(|e| e.outcome == "success").count();
             TaskExecution { task: task.clone(), command, success_rate: if episodes.is_empty() { 0.0 } else { ok as f64 / episodes.len() as f64 }, episodes }
         })

@@ -19,7 +19,7 @@ use std::collections::BTreeMap;
 
 use crate::consistency::{keypoint_consistency, TaskSpread};
 use crate::evaluate::{evaluate_index, StageMetrics};
-use crate::experiments::{build_summary, first_seeds, run_config, stage_table, step_latency, ConfigRun, DistractorSplit, ExecSpec, StageTiming, StepLatency, Succession, ZPoint};
+use crate::experiments::{build_summary, first_seeds, run_config, run_config_with, stage_table, step_latency, ConfigRun, DistractorSplit, ExecSpec, StageTiming, StepLatency, Succession, ZPoint};
 use crate::floors::Checked;
 use crate::language::{hard_language, LanguageResult};
 use crate::measure::run_measured;
@@ -566,29 +566,18 @@ fn execute(cfg: &RunConfig, exec: &Path, dir: &Path, oracle_dir: &Path, oracle_t
 /// error episode saying why.
 #[allow(clippy::too_many_arguments)]
 fn run_aligned(exec: &Path, spec: &ExecSpec, oracle_dir: &Path, dir: &Path, truth: &Truth, tasks: &[String], seeds: &[u64], size: (u32, u32)) -> ConfigRun {
-    let rows = tasks
-        .iter()
-        .map(|task| {
-            let command = TaskKind::parse(task).map(|k| k.command().to_string()).unwrap_or_else(|_| task.clone());
-            let episodes: Vec<Episode> = seeds
-                .iter()
-                .map(|&seed| {
-                    eprintln!("rpx-eval: [{}] rpx-exec {command:?} --scene {task} --seed {seed} --imitate replay (aligned oracle index)", spec.name);
-                    let at = dir.join(format!("{task}-{seed}"));
-                    let _ = std::fs::remove_dir_all(&at);
-                    let written = live_scene(task, seed).and_then(|live| write_aligned_index(oracle_dir, &at, &spec.dataset, truth, &live).map_err(|e| e.to_string()));
-                    match written {
-                        Ok(w) if w.clips > 0 => run_episode(exec, &ExecSpec { index: at, ..spec.clone() }, task, seed, size),
-                        Ok(_) => Episode { scene_seed: seed, outcome: "error".into(), detail: format!("no clip of {task} in the oracle index"), seconds: 0.0, distractors: TaskKind::parse(task).map_or(0, |k| distractors(k, seed)), steps: vec![], max_rss_mb: None },
-                        Err(e) => Episode { scene_seed: seed, outcome: "error".into(), detail: format!("aligned index: {e}"), seconds: 0.0, distractors: 0, steps: vec![], max_rss_mb: None },
-                    }
-                })
-                .collect();
-            let ok = episodes.iter().filter(|e| e.outcome == "success").count();
-            TaskExecution { task: task.clone(), command, success_rate: if episodes.is_empty() { 0.0 } else { ok as f64 / episodes.len() as f64 }, episodes }
-        })
-        .collect();
-    ConfigRun::from_tasks(spec.clone(), rows)
+    run_config_with(spec, tasks, seeds, &|task, command, seed| {
+        eprintln!("rpx-eval: [{}] rpx-exec {command:?} --scene {task} --seed {seed} --imitate replay (aligned oracle index)", spec.name);
+        let at = dir.join(format!("{task}-{seed}"));
+        let _ = std::fs::remove_dir_all(&at);
+        let written = live_scene(task, seed).and_then(|live| write_aligned_index(oracle_dir, &at, &spec.dataset, truth, &live).map_err(|e| e.to_string()));
+        let failed = |detail: String| Episode { scene_seed: seed, outcome: "error".into(), detail, seconds: 0.0, distractors: TaskKind::parse(task).map_or(0, |k| distractors(k, seed)), steps: vec![], max_rss_mb: None };
+        match written {
+            Ok(w) if w.clips > 0 => run_episode(exec, &ExecSpec { index: at, ..spec.clone() }, task, seed, size),
+            Ok(_) => failed(format!("no clip of {task} in the oracle index")),
+            Err(e) => failed(format!("aligned index: {e}")),
+        }
+    })
 }
 
 /// The live scene of `task` at `seed` as rpx-exec's sim backend builds it: head camera and task
