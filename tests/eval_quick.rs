@@ -56,12 +56,14 @@ fn tiny_run_writes_finite_metrics_and_floors_can_fail() {
     let ex = &r["execution"];
     let configs = ex["configs"].as_array().expect("execution.configs");
     let names: Vec<&str> = configs.iter().filter_map(|c| c["spec"]["name"].as_str()).collect();
-    assert_eq!(names, vec!["geometric", "replay", "oracle"], "{ex}");
+    assert_eq!(names, vec!["geometric", "replay", "oracle", "aligned"], "{ex}");
     for c in configs {
         let eps = c["tasks"][0]["episodes"].as_array().expect("episodes");
         assert_eq!(eps.len(), 1, "{c}");
         let detail = eps[0]["detail"].as_str().unwrap_or("");
         assert!(!detail.contains("opening the skill index") && !detail.contains("--imitate"), "{}: {detail}", c["spec"]["name"]);
+        // The aligned index was written for the live scene and held the task's clip.
+        assert!(!detail.contains("aligned index:") && !detail.contains("in the oracle index"), "{}: {detail}", c["spec"]["name"]);
         // rpx-exec's steps were parsed and its memory measured.
         assert!(eps[0]["steps"].as_array().is_some_and(|s| !s.is_empty()), "{c}");
         assert!(eps[0]["max_rss_mb"].as_f64().is_some_and(|m| m > 10.0), "{c}");
@@ -70,7 +72,7 @@ fn tiny_run_writes_finite_metrics_and_floors_can_fail() {
     // Z = 1 ran, Z = 10 reused the geometric episodes.
     let z: Vec<u64> = ex["z_ablation"].as_array().unwrap().iter().filter_map(|p| p["z"].as_u64()).collect();
     assert_eq!(z, vec![1, 10]);
-    assert_eq!(ex["distractors"].as_array().map(Vec::len), Some(3));
+    assert_eq!(ex["distractors"].as_array().map(Vec::len), Some(4));
     // Learning in succession: the incremental rebuild reuses the first build and reaches the
     // same root as a cold build of both recordings; old and new tasks were executed.
     let sc = &ex["succession"];
