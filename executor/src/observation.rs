@@ -1,6 +1,7 @@
 //! The live observation O_live: one RGB-D frame of the robot's head camera, its intrinsics and
 //! the camera-to-base transform, read from a recording (`rpx-sim observe` writes one; a real
-//! head camera's would carry the same topics), or rendered from a sim scene by the sim backend.
+//! head camera's would carry the same topics), received live from the head camera's ROS topics
+//! ([`ros`], feature `intera`), or rendered from a sim scene by the sim backend.
 //!
 //! The camera-to-base transform is the first `/device/pose` message whose `frame_id` is
 //! `robot_base` (the pose of the camera in the robot base frame).
@@ -10,6 +11,9 @@
 //! let table = obs.table_plane(&Default::default()).unwrap(); // in the base frame
 //! println!("{}×{} px, table normal {}", obs.intrinsics.width, obs.intrinsics.height, table.normal.into_inner());
 //! ```
+
+#[cfg(feature = "intera")]
+pub mod ros;
 
 use std::path::{Path, PathBuf};
 

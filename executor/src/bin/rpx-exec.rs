@@ -7,6 +7,7 @@
 //!     --speed-scale 0.3 --execute "grasp the can"     # the real Sawyer (ROS_MASTER_URI)
 //! rpx-exec --index index --backend dry-run --observation obs.mcap --plan-out plan.json "wipe the table"
 //! rpx-exec --index index --observation obs.mcap --rrd plan.rrd "grasp the can"   # then: rerun plan.rrd
+//! rpx-exec --index index --ros-camera --calibration calib.toml "grasp the can"     # the head camera over ROS
 //! ```
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -80,6 +81,24 @@ struct Cli {
     /// `rpx-sim observe` writes one).
     #[arg(long)]
     observation: Option<PathBuf>,
+    /// Take the live observation from the robot's head camera over ROS 1 (at --ros-master): one
+    /// colour image (rgb8/bgr8) on --color-topic, the registered depth (16UC1 mm or 32FC1 m) on
+    /// --depth-topic within 50 ms of it, and --camera-info-topic. Needs --calibration (the
+    /// topics carry no camera-to-base transform).
+    #[arg(long, conflicts_with_all = ["observation", "scene"], requires = "calibration")]
+    ros_camera: bool,
+    /// --ros-camera: the colour `sensor_msgs/Image` topic.
+    #[arg(long, default_value = "/camera/color/image_raw")]
+    color_topic: String,
+    /// --ros-camera: the depth `sensor_msgs/Image` topic (registered to the colour image).
+    #[arg(long, default_value = "/camera/aligned_depth_to_color/image_raw")]
+    depth_topic: String,
+    /// --ros-camera: the colour camera's `sensor_msgs/CameraInfo` topic.
+    #[arg(long, default_value = "/camera/color/camera_info")]
+    camera_info_topic: String,
+    /// --ros-camera: how long to wait for the three topics (ms).
+    #[arg(long, default_value_t = 5000)]
+    ros_camera_timeout_ms: u64,
     /// Camera-to-base calibration (TOML, see `rpx_executor::calibration`): replaces the
     /// observation's own; needed for recordings that carry none (a real head camera's).
     #[arg(long)]
@@ -157,7 +176,7 @@ struct Cli {
     /// and prints the plan (and writes --plan-out).
     #[arg(long)]
     execute: bool,
-    /// --backend intera: the robot's ROS master.
+    /// --backend intera and --ros-camera: the robot's ROS master.
     #[arg(long, env = "ROS_MASTER_URI", default_value = "http://localhost:11311")]
     ros_master: String,
     /// --backend intera: the Robotiq 2F-85's serial device (its USB–RS485 adapter, e.g.
@@ -186,8 +205,8 @@ fn run(cli: Cli) -> Result<()> {
     if cli.backend == BackendKind::Sim && cli.scene.is_none() {
         bail!("--backend sim needs --scene TASK (an rpx-sim task, e.g. grasp_can)");
     }
-    if cli.scene.is_none() && cli.observation.is_none() {
-        bail!("no live observation: give --observation obs.mcap or --scene TASK --seed S");
+    if cli.scene.is_none() && cli.observation.is_none() && !cli.ros_camera {
+        bail!("no live observation: give --observation obs.mcap, --ros-camera --calibration FILE.toml or --scene TASK --seed S");
     }
     if cli.imitate == ImitateKind::Kat && cli.llm_url.as_deref().is_none_or(|u| u.trim().is_empty()) {
         bail!("--imitate kat needs --llm-url URL (or RPX_LLM_URL): an OpenAI-compatible chat-completions server, e.g. `python -m llama_cpp.server --model M.gguf --port 8000` and --llm-url http://127.0.0.1:8000");
@@ -218,6 +237,20 @@ fn run(cli: Cli) -> Result<()> {
     let t_obs = std::time::Instant::now();
     let mut obs = match &cli.observation {
         Some(p) => Observation::from_recording_with(p, calibration).with_context(|| format!("--observation {}", p.display()))?,
+        None if cli.ros_camera => {
+            #[cfg(feature = "intera")]
+            {
+                use rpx_executor::observation::ros::{CameraTopics, RosCameraOptions};
+                let opts = RosCameraOptions {
+                    topics: CameraTopics { color: cli.color_topic.clone(), depth: cli.depth_topic.clone(), info: cli.camera_info_topic.clone() },
+                    timeout: std::time::Duration::from_millis(cli.ros_camera_timeout_ms),
+                    ..Default::default()
+                };
+                Observation::from_ros(&cli.ros_master, &opts, calibration).context("--ros-camera")?
+            }
+            #[cfg(not(feature = "intera"))]
+            bail!("--ros-camera needs rpx-exec built with the `intera` feature")
+        }
         None => {
             #[cfg(feature = "sim")]
             {

@@ -11,5 +11,7 @@
 //! ```
 
 #[cfg(feature = "intera")]
+pub mod camera;
+#[cfg(feature = "intera")]
 pub mod ros;
 pub mod trajectory;

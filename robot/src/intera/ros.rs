@@ -41,7 +41,7 @@ pub use intera_core_msgs::{AssemblyState, EndpointState, JointCommand};
 /// The roslibrust this crate was built with (for nodes that serve these messages, such as
 /// `rpx-sim intera-node`).
 pub use roslibrust;
-pub use sensor_msgs::JointState;
+pub use sensor_msgs::{CameraInfo, Image, JointState};
 pub use std_msgs::Bool;
 
 /// The ROS `time` of now (zero if the clock is before 1970 or past 2106).
