@@ -17,13 +17,13 @@
 mod executor_common;
 
 use std::io::{BufRead, BufReader};
-use std::net::{TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
+use rpx::{require, RosMaster};
 use rpx_executor::sim_demos::DemoClip;
 use rpx_robot::intera::ros::roslibrust::ros1::NodeHandle;
 use rpx_robot::intera::ros::{InteraArm, InteraConfig, JointCommand};
@@ -56,45 +56,7 @@ fn fixture() -> &'static (PathBuf, PathBuf) {
     })
 }
 
-/// Fail loudly, with what to do, when a tool the test needs is missing.
-fn require(tool: &str, package: &str) {
-    let found = std::env::var_os("PATH").is_some_and(|p| std::env::split_paths(&p).any(|d| d.join(tool).is_file()));
-    assert!(found, "`{tool}` is not on PATH: this test needs a real ROS 1 master and a pty pair. Run `make setup` (setup/setup.sh installs Debian's `{package}`) or `sudo apt-get install {package}`");
-}
 
-/// `rosmaster --core` on a free port; killed on drop.
-struct Master {
-    child: Child,
-    uri: String,
-}
-
-impl Master {
-    fn start() -> Master {
-        require("rosmaster", "ros-core");
-        require("socat", "socat");
-        let port = TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map(|a| a.port()).expect("a free local port");
-        let child = Command::new("rosmaster")
-            .args(["--core", "-p", &port.to_string()])
-            .env("ROS_HOME", std::env::temp_dir().join("rpx-ros-home"))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("rosmaster starts");
-        let t0 = Instant::now();
-        while TcpStream::connect(("127.0.0.1", port)).is_err() {
-            assert!(t0.elapsed() < Duration::from_secs(15), "rosmaster did not listen on {port}");
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        Master { child, uri: format!("http://127.0.0.1:{port}") }
-    }
-}
-
-impl Drop for Master {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
 
 /// `rpx-sim intera-node` with its stderr echoed; killed on drop.
 struct SimNode {
@@ -171,7 +133,8 @@ fn rpx_exec(index: &Path, obs: &Path, master: &str, gripper: &Path) -> Command {
 fn the_ros_path_grasps_the_can_with_commands_at_100_hz() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (dir, obs) = fixture();
-    let master = Master::start();
+    require("socat", "socat");
+    let master = RosMaster::start();
     let node = SimNode::start(&master.uri, dir, "ok");
     {
         // What the node publishes, read back over TCPROS: joint states by name (head_pan first,
@@ -215,7 +178,8 @@ fn the_ros_path_grasps_the_can_with_commands_at_100_hz() {
 fn killing_the_node_mid_trajectory_stops_rpx_exec_within_200_ms() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (dir, obs) = fixture();
-    let master = Master::start();
+    require("socat", "socat");
+    let master = RosMaster::start();
     let mut node = SimNode::start(&master.uri, dir, "kill");
     // Watch the command stream as a second subscriber, to kill the node mid-trajectory.
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
@@ -298,7 +262,8 @@ fn without_execute_the_intera_backend_is_a_dry_run_and_sends_nothing() {
 fn ctrl_c_stops_the_arm_where_it_is() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (dir, obs) = fixture();
-    let master = Master::start();
+    require("socat", "socat");
+    let master = RosMaster::start();
     let node = SimNode::start(&master.uri, dir, "sigint");
     let mut exec = rpx_exec(dir, obs, &master.uri, &node.gripper).stderr(Stdio::piped()).spawn().expect("run rpx-exec");
     let err = exec.stderr.take().unwrap();

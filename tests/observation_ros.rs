@@ -7,50 +7,18 @@
 //! Needs `rosmaster` on PATH (setup/setup.sh installs Debian's `ros-core`) and the workspace
 //! binaries (`cargo build --workspace --bins`).
 
-use std::net::{TcpListener, TcpStream};
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
+use rpx::RosMaster;
 use rpx_executor::observation::ros::{CameraTopics, RosCameraOptions};
 use rpx_executor::observation::Observation;
 use rpx_robot::intera::ros::roslibrust::ros1::NodeHandle;
 use rpx_robot::intera::ros::{now_stamp, CameraInfo, Image};
 
-struct Master {
-    child: Child,
-    uri: String,
-}
-
-impl Master {
-    fn start() -> Master {
-        let found = std::env::var_os("PATH").is_some_and(|p| std::env::split_paths(&p).any(|d| d.join("rosmaster").is_file()));
-        assert!(found, "`rosmaster` is not on PATH: run `make setup` (setup/setup.sh installs Debian's `ros-core`) or `sudo apt-get install ros-core`");
-        let port = TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map(|a| a.port()).expect("a free local port");
-        let child = Command::new("rosmaster")
-            .args(["--core", "-p", &port.to_string()])
-            .env("ROS_HOME", std::env::temp_dir().join("rpx-ros-home"))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("rosmaster starts");
-        let t0 = Instant::now();
-        while TcpStream::connect(("127.0.0.1", port)).is_err() {
-            assert!(t0.elapsed() < Duration::from_secs(15), "rosmaster did not listen on {port}");
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        Master { child, uri: format!("http://127.0.0.1:{port}") }
-    }
-}
-
-impl Drop for Master {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
 
 /// A frame rendered by `rpx-sim observe` (small, so the test is quick).
 fn rendered_frame() -> Observation {
@@ -142,7 +110,7 @@ fn opts(topics: &CameraTopics, node: &str) -> RosCameraOptions {
 #[test]
 fn the_ros_head_camera_gives_the_published_frame_and_clear_errors() {
     let frame = rendered_frame();
-    let master = Master::start();
+    let master = RosMaster::start();
     let topics = CameraTopics::default();
     // A calibration that is not the recording's, to check it is the one used.
     let calib = rpx_core::geometry::Pose::translation(0.1, -0.2, 0.9) * frame.camera_to_base;
