@@ -586,9 +586,9 @@ fn live_scene(task: &str, seed: u64) -> Result<LiveScene, String> {
     let kind = TaskKind::parse(task).map_err(|e| e.to_string())?;
     let inst = TaskInstance::new(kind, seed);
     let world = inst.build_world().map_err(|e| e.to_string())?;
-    let cam = rpx_sim::camera::RgbdCamera::new(&world, rpx_sim::scene::HEAD_CAMERA, 64, 48).map_err(|e| e.to_string())?;
+    let cam = world.camera_id(rpx_sim::scene::HEAD_CAMERA).map_err(|e| e.to_string())?;
     let object = world.body_pose(world.body_id(inst.object_body()).map_err(|e| e.to_string())?);
-    Ok(LiveScene { task: task.to_string(), camera: cam.camera_to_world(&world), object })
+    Ok(LiveScene { task: task.to_string(), camera: world.camera_pose(cam), object })
 }
 
 /// Learning in succession: record a second batch, rebuild the index incrementally (from a copy

@@ -12,13 +12,12 @@
 //! let frame = cam.render(&mut w);
 //! assert_eq!(frame.depth_m.len(), 640 * 480);
 //! ```
-use mujoco_rs::mujoco_c::mjtObj;
 use mujoco_rs::prelude::MjvCamera;
 use mujoco_rs::renderer::MjRenderer;
-use nalgebra::{Isometry3, Matrix3};
+use nalgebra::Isometry3;
 use rpx_core::camera::CameraIntrinsics;
 
-use crate::world::{iso, Data, Model, World};
+use crate::world::{Data, Model, World};
 use crate::SimError;
 
 /// One rendered RGB-D frame (row-major, top row first).
@@ -51,7 +50,7 @@ impl RgbdCamera {
     /// Create the offscreen GL context and bind it to camera `name`. `width`×`height` must not
     /// exceed the model's offscreen buffer (the scene's `offscreen` size).
     pub fn new(world: &World, name: &str, width: u32, height: u32) -> Result<Self, SimError> {
-        let cam_id = crate::world::id(&world.model, mjtObj::mjOBJ_CAMERA, name)?;
+        let cam_id = world.camera_id(name)?;
         let g = &world.model.vis().global;
         if width as i32 > g.offwidth || height as i32 > g.offheight {
             return Err(SimError::Render(format!(
@@ -86,12 +85,7 @@ impl RgbdCamera {
 
     /// Camera (optical frame) → world transform, at the world's current state.
     pub fn camera_to_world(&self, world: &World) -> Isometry3<f64> {
-        let p = world.data.cam_xpos()[self.cam_id];
-        let m = world.data.cam_xmat()[self.cam_id];
-        let r = Matrix3::new(m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8]);
-        // MuJoCo cameras look along −z with y up; the optical frame flips y and z.
-        let flip = Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, -1.0, -1.0));
-        iso(p, r * flip)
+        world.camera_pose(self.cam_id)
     }
 
     /// Camera (optical frame) → robot base transform: the head camera's extrinsics.

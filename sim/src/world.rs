@@ -236,6 +236,16 @@ impl World {
         id(&self.model, mjtObj::mjOBJ_JOINT, name)
     }
 
+    /// Camera `cam`'s optical frame (x right, y down, z forward) → world, at the current state.
+    pub fn camera_pose(&self, cam: usize) -> Isometry3<f64> {
+        // MuJoCo cameras look along −z with y up; the optical frame flips y and z.
+        let flip = Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0));
+        iso(self.data.cam_xpos()[cam], mat3(&self.data.cam_xmat()[cam]) * flip)
+    }
+    pub fn camera_id(&self, name: &str) -> Result<usize, SimError> {
+        id(&self.model, mjtObj::mjOBJ_CAMERA, name)
+    }
+
     /// A body's pose in the world frame.
     pub fn body_pose(&self, body: usize) -> Isometry3<f64> {
         iso(self.data.xpos()[body], mat3(&self.data.xmat()[body]))
