@@ -102,6 +102,28 @@ pub fn put_object(dir: &Path, bytes: &[u8]) -> Result<ObjectId, OracleError> {
     Ok(id)
 }
 
+/// Name `new` instead of `old` as the output of `clip`'s `hand3d` instance in `root`, so the
+/// root's record of the build matches the clip table.
+fn replace_hand3d_output(root: &mut RootManifest, clip: &rpx_core::index::manifest::ClipRecord, old: ObjectId, new: ObjectId) {
+    let Some(tree) = root.recordings.iter_mut().find(|r| r.name == clip.recording) else { return };
+    for inst in tree.stages.get_mut("hand3d").into_iter().flatten().filter(|i| i.clip == Some(clip.index)) {
+        if inst.outputs.first() == Some(&old) {
+            inst.outputs[0] = new;
+        }
+    }
+}
+
+/// Write `root` into the index at `dir` and point dataset `dataset`'s ref at it (temporary
+/// file, then rename, so a reader sees the old root or the new one); the root's id.
+fn publish_root(dir: &Path, dataset: &str, root: &RootManifest) -> Result<ObjectId, OracleError> {
+    let root_id = put_object(dir, &root.to_bytes())?;
+    let refp = ref_path(dir, dataset);
+    let tmp = refp.with_file_name(format!(".{dataset}.tmp"));
+    std::fs::write(&tmp, root_id.to_string()).map_err(io(&tmp))?;
+    std::fs::rename(&tmp, &refp).map_err(io(&refp))?;
+    Ok(root_id)
+}
+
 /// The true joints of `frames` in the camera frame of `first`, filling a frame without a true
 /// hand from the nearest one that has one; `(joints, filled)`, or None when no frame has a hand.
 fn true_joints(first: &FrameTruth, frames: &[&FrameTruth]) -> Option<(Vec<[[f32; 3]; 21]>, usize)> {
@@ -135,7 +157,6 @@ pub fn write_oracle_index(src: &Path, dst: &Path, dataset: &str, truth: &Truth) 
     for clip in &mut table.clips {
         let name = format!("{}#{}", clip.recording, clip.index);
         let cerr = |msg: String| OracleError::Clip { clip: name.clone(), msg };
-        let tree = root.recordings.iter_mut().find(|r| r.name == clip.recording);
         if let Some(old) = clip.trajectory {
             let doc = HandTrajectoryDoc::from_bytes(&index.object(&old)?, &old.to_string())?;
             let frames: Vec<&FrameTruth> = doc.timestamps_ns.iter().map(|t| truth.frame_at(*t).ok_or_else(|| cerr(format!("hand trajectory timestamp {t} ns is no frame of the ground truth (another recording?)")))).collect::<Result<_, _>>()?;
@@ -147,13 +168,7 @@ pub fn write_oracle_index(src: &Path, dst: &Path, dataset: &str, truth: &Truth) 
             summary.trajectories += 1;
             summary.filled_frames += filled;
             clip.trajectory = Some(id);
-            if let Some(tree) = tree {
-                for inst in tree.stages.get_mut("hand3d").into_iter().flatten().filter(|i| i.clip == Some(clip.index)) {
-                    if inst.outputs.first() == Some(&old) {
-                        inst.outputs[0] = id;
-                    }
-                }
-            }
+            replace_hand3d_output(&mut root, clip, old, id);
         }
         // The camera trajectory (the stabilise stage's output), for the record: the executor
         // reads only M, but the oracle index should not carry an estimate it claims is true.
@@ -175,11 +190,7 @@ pub fn write_oracle_index(src: &Path, dst: &Path, dataset: &str, truth: &Truth) 
     }
     root.clips = Some(put_object(dst, &table.to_bytes())?);
     root.pipeline = format!("{} (oracle: hand3d and stabilise replaced by ground truth)", root.pipeline);
-    let root_id = put_object(dst, &root.to_bytes())?;
-    let refp = ref_path(dst, dataset);
-    let tmp = refp.with_file_name(format!(".{dataset}.tmp"));
-    std::fs::write(&tmp, root_id.to_string()).map_err(io(&tmp))?;
-    std::fs::rename(&tmp, &refp).map_err(io(&refp))?;
+    let root_id = publish_root(dst, dataset, &root)?;
     summary.root = root_id.to_string();
     Ok(summary)
 }
@@ -231,13 +242,7 @@ pub fn write_aligned_index(src: &Path, dst: &Path, dataset: &str, truth: &Truth,
             [q.x as f32, q.y as f32, q.z as f32]
         })).collect();
         let id = put_object(dst, &HandTrajectoryDoc { joints, ..doc }.to_bytes())?;
-        if let Some(tree) = root.recordings.iter_mut().find(|r| r.name == clip.recording) {
-            for inst in tree.stages.get_mut("hand3d").into_iter().flatten().filter(|i| i.clip == Some(clip.index)) {
-                if inst.outputs.first() == Some(&traj) {
-                    inst.outputs[0] = id;
-                }
-            }
-        }
+        replace_hand3d_output(&mut root, clip, traj, id);
         kept.push(rpx_core::index::manifest::ClipRecord { trajectory: Some(id), ..clip.clone() });
         rows.push(row);
     }
@@ -255,11 +260,7 @@ pub fn write_aligned_index(src: &Path, dst: &Path, dataset: &str, truth: &Truth,
     }
     root.clips = Some(put_object(dst, &ClipTable { format: rpx_core::index::manifest::FORMAT, clips: kept }.to_bytes())?);
     root.pipeline = format!("{} (aligned oracle: {} clips carried into the live camera by the true object poses)", root.pipeline, live.task);
-    let root_id = put_object(dst, &root.to_bytes())?;
-    let refp = ref_path(dst, dataset);
-    let tmp = refp.with_file_name(format!(".{dataset}.tmp"));
-    std::fs::write(&tmp, root_id.to_string()).map_err(io(&tmp))?;
-    std::fs::rename(&tmp, &refp).map_err(io(&refp))?;
+    let root_id = publish_root(dst, dataset, &root)?;
     Ok(AlignedSummary { clips, root: root_id.to_string() })
 }
 
