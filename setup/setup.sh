@@ -7,7 +7,8 @@
 #                installed with --no-deps), cached under $RPX_CACHE by the lock file's hash and
 #                symlinked into .rpx/.
 #   3. models    Models extracted/converted by setup/convert_models.py into .rpx/models/ with
-#                manifest.toml, cached by the hash of the locks + the script.
+#                manifest.toml, cached by the hash of the locks + the script. The converters'
+#                venv (convert.lock) is built only when they must run, and removed after.
 #   4. sim       setup/sim.sh, if present (owned by the simulator work).
 #   5. llm       setup/llm.sh: llama-cpp-python[server] (wheel compiled once, cached) + the
 #                SmolLM2-135M GGUF for the KAT imitator's tests; writes .rpx/llm.env.
@@ -53,6 +54,8 @@ if ((${#missing[@]})); then
     SUDO=""; [[ $(id -u) -ne 0 ]] && SUDO="sudo"
     $SUDO apt-get update -qq
     DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+    # The downloaded .debs are not needed once installed; CI's disk is small.
+    $SUDO apt-get clean
 else
     echo "setup[apt]: all ${#APT_PACKAGES[@]} packages present"
 fi
@@ -81,14 +84,13 @@ make_venv() {
         echo "setup[venvs]: building $name from $(basename "$lock") into $dir (first time: large downloads)" >&2
         rm -rf "$dir"
         "$PYTHON" -m venv "$dir"
-        "$dir/bin/python" -m pip install -q --no-deps --disable-pip-version-check -r "$lock"
+        "$dir/bin/python" -m pip install -q --no-deps --no-cache-dir --disable-pip-version-check -r "$lock"
         touch "$dir/.complete"
     fi
     ln -sfn "$dir" "$RPX_DIR/$name"
     echo "$dir"
 }
 PERC_VENV="$(make_venv venv-perception "$SETUP/perception.lock")"
-CONV_VENV="$(make_venv venv-convert "$SETUP/convert.lock")"
 
 # ---------------------------------------------------------------------------------------------
 step models "checking converted models"
@@ -114,6 +116,12 @@ else
         grep '^convert_models' "$LOG" | tail -n +$((SHOWN + 1)) || true
         SHOWN="$(grep -c '^convert_models' "$LOG" || true)"
     }
+    # The converters' venv (TensorFlow, tf2onnx: 1.7 GB) is only needed here: built when the
+    # models are not cached, and removed once they are (RPX_KEEP_CONVERT=1 keeps it), so a fresh
+    # CI machine does not carry it through the cargo build.
+    step venvs "building the converters' environment"
+    CONV_VENV="$(make_venv venv-convert "$SETUP/convert.lock")"
+    step models "converting"
     SHOWN=0
     run_phase "$PERC_VENV" collect
     run_phase "$CONV_VENV" convert
@@ -121,6 +129,10 @@ else
     rm -rf "$MODELS_DIR"
     mv -T "$TMP" "$MODELS_DIR"
     mv "$LOG" "$MODELS_DIR/convert.log"
+    if [[ "${RPX_KEEP_CONVERT:-0}" != 1 ]]; then
+        rm -rf "$CONV_VENV" "$RPX_DIR/venv-convert"
+        echo "setup[models]: removed the converters' environment (RPX_KEEP_CONVERT=1 keeps it)"
+    fi
 fi
 ln -sfn "$MODELS_DIR" "$RPX_DIR/models"
 echo "setup[models]: $RPX_DIR/models/manifest.toml"
