@@ -320,6 +320,30 @@ pub fn densify_gripper_path(poses: &[GripperPose], max_step_m: f64, max_step_rad
     out
 }
 
+/// End a grasp at the top of its lift: drop the poses after the highest one (along `up`)
+/// that follows the first closed pose, and return how many went. A person who picks something up
+/// carries it away and lowers it, out of the chest camera's view below the table's edge; the
+/// task is the grasp and the lift, and that low tail would only make [`crate::safety::fit_to_table`]
+/// raise the whole path off the object. A path that never closes is left whole.
+pub fn end_at_lift_apex(poses: &mut Vec<GripperPose>, up: &Vector3<f64>) -> usize {
+    let Some(closed) = poses.iter().position(|g| g.opening < 0.5) else { return 0 };
+    let height = |g: &GripperPose| g.pose.translation.vector.dot(up);
+    let apex = (closed..poses.len()).fold(closed, |best, i| if height(&poses[i]) > height(&poses[best]) { i } else { best });
+    let dropped = poses.len() - 1 - apex;
+    poses.truncate(apex + 1);
+    dropped
+}
+
+/// The middle of the palm: halfway from the wrist to the knuckles' centroid (index to pinky
+/// MCP). A person wipes with the flat of the hand, and the patch in contact is centred there;
+/// the push mapping's contact point is the fingertips', 8–10 cm further out, which would wipe
+/// beside the spot. [`point_down`] then puts the closed fingertips on it.
+pub fn palm_centre(hand: &HandPose) -> Point3<f64> {
+    use HandJoint::*;
+    let knuckles = [IndexMcp, MiddleMcp, RingMcp, PinkyMcp].iter().fold(Vector3::zeros(), |s, j| s + hand.point(*j).coords) / 4.0;
+    Point3::from((hand.point(Wrist).coords + knuckles) / 2.0)
+}
+
 /// Wiping with the fingertips, as the 2F-85 can: each pose turned to point straight down
 /// (approach axis −`up`, the table's normal) with its closing axis kept as near its own as the
 /// turn allows (projected onto the table), and moved so that the closed fingertips (`reach`
@@ -556,6 +580,35 @@ mod tests {
         let (same, flipped) = nearer_half_turn(&out, &wrist);
         assert!(!flipped && same == out);
         assert!(nearer_half_turn(&[], &wrist).0.is_empty());
+    }
+
+    #[test]
+    fn a_grasp_ends_at_the_top_of_its_lift() {
+        let at = |z: f64, opening: f64| GripperPose { pose: Pose::translation(0.6, 0.0, z), opening };
+        // Approach high, close low, lift, then carry away and down.
+        let mut p = vec![at(0.3, 1.0), at(0.05, 1.0), at(0.05, 0.0), at(0.12, 0.0), at(0.18, 0.0), at(0.10, 0.0), at(0.01, 0.0)];
+        assert_eq!(end_at_lift_apex(&mut p, &Vector3::z()), 2);
+        assert_eq!(p.len(), 5);
+        assert!((p[4].pose.translation.z - 0.18).abs() < 1e-12);
+        // Never closed: untouched.
+        let mut open = vec![at(0.3, 1.0), at(0.05, 1.0)];
+        assert_eq!(end_at_lift_apex(&mut open, &Vector3::z()), 0);
+        assert_eq!(open.len(), 2);
+    }
+
+    #[test]
+    fn the_palm_centre_lies_between_the_wrist_and_the_knuckles() {
+        let mut h = HandPose::new(Handedness::Right);
+        let mut set = |j: HandJoint, p: [f32; 3]| h.joints[j.index()] = p;
+        set(HandJoint::Wrist, [0.0, 0.0, 0.0]);
+        set(HandJoint::IndexMcp, [0.09, 0.03, 0.0]);
+        set(HandJoint::MiddleMcp, [0.095, 0.01, 0.0]);
+        set(HandJoint::RingMcp, [0.09, -0.01, 0.0]);
+        set(HandJoint::PinkyMcp, [0.08, -0.03, 0.0]);
+        // Fingertips far out must not move it.
+        set(HandJoint::IndexTip, [0.18, 0.03, 0.0]);
+        let c = palm_centre(&h);
+        assert!((c - Point3::new(0.044375, 0.0, 0.0)).norm() < 1e-6, "{c}");
     }
 
     #[test]

@@ -100,8 +100,15 @@ pub struct Config {
     /// Leading and trailing hand poses more than this under the live table are dropped
     /// (the hand entering and leaving the view from below the table's edge), metres.
     pub under_table_trim: f64,
-    /// Wiping: the lowest gripper point's height above the table (negative: into it), m.
+    /// Wiping: the lowest gripper point's height above the table (negative: into it), m. The
+    /// table is the plane fitted to the live depth, about a millimetre off across the workspace
+    /// in the simulated scenes: at −0.5 mm (where rpx-sim's ground-truth oracle presses) the
+    /// fingertips skimmed the real table and erased nothing; −2 mm erases 90%, with the joint
+    /// tracking error still 3 mrad.
     pub wipe_depth: f64,
+    /// Wiping: poses whose lowest point is less than this above `wipe_depth` are pressed onto
+    /// it ([`crate::safety::press_onto_table`]), m: about twice the stabilisation error.
+    pub wipe_contact_band: f64,
     /// Height of the rise from the start and of the pre-approach pose above the first pose, m.
     pub approach_height: f64,
 }
@@ -130,7 +137,8 @@ impl Default for Config {
             max_step_rad: 0.05,
             max_table_shift: 0.12,
             under_table_trim: 0.02,
-            wipe_depth: -0.0005,
+            wipe_depth: -0.002,
+            wipe_contact_band: 0.03,
             approach_height: 0.20,
         }
     }
@@ -379,7 +387,14 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
         (None, Some(p)) => interaction_for_primitive(p).ok_or_else(|| ExecError::Gripper(format!("the retrieved clips' primitive {p:?} maps to no gripper behaviour; give --interaction grasp|press|push")))?,
         (None, None) => return Err(ExecError::Gripper("the retrieved clips have no primitive; give --interaction grasp|press|push".into())),
     };
-    let mapped = hands_to_gripper(&imitation.hands, interaction, &cfg.gripper).map_err(|e| ExecError::Gripper(e.to_string()))?;
+    let wipe = retrieval.primitive.as_deref() == Some("wipe");
+    let mut mapped = hands_to_gripper(&imitation.hands, interaction, &cfg.gripper).map_err(|e| ExecError::Gripper(e.to_string()))?;
+    if wipe {
+        // Wiping is done with the flat of the hand: the contact is the palm's middle.
+        for (g, h) in mapped.iter_mut().zip(&imitation.hands) {
+            g.pose.translation.vector = crate::gripper::palm_centre(h).coords;
+        }
+    }
     let closed = closure(&mapped, interaction);
     let mut in_base: Vec<GripperPose> = mapped
         .iter()
@@ -388,9 +403,11 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
         .collect();
     // The person's hand comes into view and leaves it from below the table's edge: that part is
     // not the task, and the robot's own approach replaces it (safety::trim_under_table).
-    let (trimmed_start, trimmed_end) = crate::safety::trim_under_table(&mut in_base, &table, cfg.under_table_trim);
+    let (trimmed_start, mut trimmed_end) = crate::safety::trim_under_table(&mut in_base, &table, cfg.under_table_trim);
+    if interaction == Interaction::Grasp {
+        trimmed_end += crate::gripper::end_at_lift_apex(&mut in_base, &table.normal.into_inner());
+    }
     let robot = models.robot();
-    let wipe = retrieval.primitive.as_deref() == Some("wipe");
     let in_base = if wipe { crate::gripper::point_down(&in_base, &table.normal.into_inner(), crate::safety::CLOSED_FINGERTIP_REACH_M) } else { in_base };
     // The 2F-85 is symmetric under a half turn about its approach axis: take the equivalent
     // orientation nearer the wrist's now, so IK need not turn the wrist round.
@@ -403,13 +420,16 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
     // Contact motions (press, push, wipe) also get each pose that is still under the table laid
     // onto it (safety::clamp_to_table); a grasp that no bounded shift lifts off the table is
     // left for safety to refuse, as a wrong fit it is.
-    let clamped = if interaction == Interaction::Grasp { 0 } else { crate::safety::clamp_to_table(&mut in_base, &table, target) };
+    let mut clamped = if interaction == Interaction::Grasp { 0 } else { crate::safety::clamp_to_table(&mut in_base, &table, target) };
+    if wipe {
+        clamped += crate::safety::press_onto_table(&mut in_base, &table, target, cfg.wipe_contact_band);
+    }
     let dense = densify_gripper_path(&in_base, cfg.max_step_m, cfg.max_step_rad);
     let dense_closed: Vec<f64> = dense.iter().map(|g| if g.opening < 0.5 { 1.0 } else { 0.0 }).collect();
     timer.done(
         "gripper",
         format!(
-            "{interaction:?}: {} poses ({trimmed_start} at the start and {trimmed_end} at the end under the table dropped) → {} waypoints{}; lowest point {:.3} m above the table, moved {:+.3} m{}, {clamped} poses raised onto it",
+            "{interaction:?}: {} poses ({trimmed_start} at the start and {trimmed_end} at the end under the table dropped) → {} waypoints{}; lowest point {:.3} m above the table, moved {:+.3} m{}, {clamped} poses laid onto it",
             in_base.len(),
             dense.len(),
             if turned { " (half turn about the approach axis)" } else { "" },

@@ -276,6 +276,25 @@ pub fn clamp_to_table(poses: &mut [crate::gripper::GripperPose], table: &Plane, 
     raised
 }
 
+/// Lay each pose whose lowest gripper point is less than `band` above `target` onto `target`
+/// (along the table normal), and return how many moved. For wiping: the person's hand was on
+/// the table through every stroke, but the recovered trajectory wobbles by the stabilisation
+/// error (a centimetre or two), and [`fit_to_table`] puts only its lowest pose on the table —
+/// the strokes would pass above the spot. Poses higher than the band (the approach and the
+/// lift-off) keep their height.
+pub fn press_onto_table(poses: &mut [crate::gripper::GripperPose], table: &Plane, target: f64, band: f64) -> usize {
+    let n = table.normal.into_inner();
+    let mut moved = 0;
+    for g in poses.iter_mut() {
+        let h = lowest_gripper_height(g, table);
+        if h.is_finite() && h > target && h < target + band {
+            g.pose.translation.vector -= n * (h - target);
+            moved += 1;
+        }
+    }
+    moved
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -406,6 +425,20 @@ mod tests {
             let h = lowest_gripper_height(g, &table);
             let expected = (0.2 - 0.05 * k as f64).max(0.005);
             assert!((h - expected).abs() < 1e-9, "pose {k}: {h} vs {expected}");
+        }
+    }
+
+    #[test]
+    fn strokes_near_the_table_are_pressed_onto_it_and_the_approach_is_not() {
+        let table = Plane::horizontal(0.0);
+        let down = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), std::f64::consts::PI);
+        // Closed and pointing down: the lowest point is the fingertips, 18 mm past the site.
+        let at = |z: f64| crate::gripper::GripperPose { pose: Pose::from_parts(nalgebra::Translation3::new(0.6, 0.0, z + CLOSED_FINGERTIP_REACH_M), down), opening: 0.0 };
+        let mut p = vec![at(0.10), at(0.025), at(0.012), at(0.004), at(-0.003), at(0.05)];
+        assert_eq!(press_onto_table(&mut p, &table, -0.002, 0.03), 3);
+        let heights: Vec<f64> = p.iter().map(|g| lowest_gripper_height(g, &table)).collect();
+        for (h, want) in heights.iter().zip([0.10, -0.002, -0.002, -0.002, -0.003, 0.05]) {
+            assert!((h - want).abs() < 1e-9, "{heights:?}");
         }
     }
 }
