@@ -11,13 +11,16 @@
 //! ([`crate::retrieve`]); the demonstrations are imitated on the live table
 //! ([`geometric::imitate_on_tables`]); the gripper trajectory takes the half-turn-equivalent
 //! orientation nearer the wrist ([`crate::gripper::nearer_half_turn`]), wiping points the
-//! fingers down ([`crate::gripper::point_down`]), and the trajectory is put onto the live table
+//! fingers down onto the palm's middle ([`crate::gripper::point_down`],
+//! [`crate::gripper::palm_centre`]), grasps end at the top of their lift
+//! ([`crate::gripper::end_at_lift_apex`]), and the trajectory is put onto the live table
 //! ([`crate::safety::fit_to_table`]: a shift of at most `max_table_shift`; for contact motions
-//! also [`crate::safety::clamp_to_table`] per pose). IK rises `approach_height` straight up from
-//! the start, reaches a pre-approach pose `approach_height` above the first pose by a joint-space
-//! move, then follows a straight line
-//! down and the trajectory, trying the first pose's IK branches nearest-first
-//! ([`Planner::solve_trajectory`]).
+//! also [`crate::safety::clamp_to_table`] per pose, and wiping strokes pressed onto it,
+//! [`crate::safety::press_onto_table`]). IK rises `approach_height` straight up from the start,
+//! crosses to a pre-approach pose `approach_height` above the first pose in a straight line of
+//! the grip site (a joint-space move only where that line has no continuous IK solution), then
+//! follows a straight line down and the trajectory, trying the first pose's IK branches
+//! nearest-first ([`Planner::solve_trajectory`]).
 //!
 //! Gripper open/close: a person's grip width is not the 2F-85's command (the object stops the
 //! fingers), so for grasps the mapped opening is split at the midpoint of its range over the
@@ -449,10 +452,9 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
     let line = densify_gripper_path(&[above, dense[0]], cfg.max_step_m, cfg.max_step_rad);
     let lead = line.len() - 1;
     let targets: Vec<Pose> = line[..lead].iter().chain(&dense).map(|g| g.pose).collect();
-    let (q_above, rest) = planner.solve_trajectory(&targets, &cfg.start, 8).map_err(|e| ExecError::Ik(format!("pre-approach pose: {e}")))?;
     // The start configuration may hold the gripper low beside the table (rpx-sim's ready pose
-    // does): rise from it along the table normal first, so the joint-space move towards the
-    // pre-approach pose does not sweep the fingers over the table top on the way.
+    // does): rise from it along the table normal first, so the move towards the pre-approach
+    // pose does not sweep the fingers over the table top on the way.
     let mut risen = vec![cfg.start];
     let start_pose = robot.forward(&cfg.start);
     let rise = Pose::from_parts((start_pose.translation.vector + lift).into(), start_pose.rotation);
@@ -462,8 +464,23 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
         risen.extend(rise_path.solutions.iter().skip(1).filter_map(|s| s.as_ref().ok().copied()));
     }
     let risen_last = *risen.last().unwrap_or(&cfg.start);
+    // Then across to the pre-approach pose in a straight line of the grip site (transit), and
+    // the trajectory solved on from where that line ends, so no joint-space swing (which can
+    // bring the wrist down onto the table between two high poses) is needed; where the line
+    // has no continuous solution, or the trajectory cannot go on from its end, the trajectory
+    // is solved from the start configuration and reached by a joint-space move.
+    let line = transit(&planner, &risen_last, &above.pose, cfg);
+    let from_line = line.as_ref().and_then(|l| l.last()).and_then(|end| planner.solve_trajectory(&targets, end, 8).ok().filter(|(q, _)| max_joint_step(q, end) < 0.3));
+    let (q_above, rest, line) = match (from_line, line) {
+        (Some((q, rest)), Some(line)) => (q, rest, line),
+        _ => {
+            let (q, rest) = planner.solve_trajectory(&targets, &cfg.start, 8).map_err(|e| ExecError::Ik(format!("pre-approach pose: {e}")))?;
+            (q, rest, joint_interpolation(&risen_last, &q, 0.1))
+        }
+    };
     let mut approach: Vec<Joints> = risen[..risen.len() - 1].to_vec();
-    approach.extend(joint_interpolation(&risen_last, &q_above, 0.1));
+    approach.extend(&line[..line.len().saturating_sub(1)]);
+    approach.extend(joint_interpolation(line.last().unwrap_or(&risen_last), &q_above, 0.1));
     let mut path = JointPath { targets: approach.iter().map(|q| robot.forward(q)).collect(), solutions: approach.iter().map(|q| Ok(*q)).collect() };
     let failed = rest.solutions.iter().filter(|s| s.is_err()).count();
     path.targets.extend(rest.targets);
@@ -520,6 +537,21 @@ pub fn closure(mapped: &[GripperPose], interaction: Interaction) -> Vec<f64> {
 
 /// Configurations from `a` to `b` (inclusive of both), no joint moving more than `step` rad
 /// between neighbours.
+/// The grip site's straight line (SLERP for its orientation) from joints `from` to pose `to`,
+/// solved by IK warm-started along it: the joints at each step, `from` first, or `None` where a
+/// step has no solution or jumps (another IK branch).
+fn transit(planner: &Planner, from: &Joints, to: &Pose, cfg: &Config) -> Option<Vec<Joints>> {
+    let ends = [GripperPose { pose: planner.robot().forward(from), opening: 1.0 }, GripperPose { pose: *to, opening: 1.0 }];
+    let line: Vec<Pose> = densify_gripper_path(&ends, cfg.max_step_m, cfg.max_step_rad).iter().map(|g| g.pose).collect();
+    let q: Vec<Joints> = planner.solve_path(&line, from).solutions.into_iter().collect::<Result<_, _>>().ok()?;
+    let continuous = q.windows(2).all(|w| max_joint_step(&w[0], &w[1]) < 0.3) && q.first().is_some_and(|f| max_joint_step(f, from) < 0.3);
+    continuous.then_some(q)
+}
+
+fn max_joint_step(a: &Joints, b: &Joints) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+}
+
 fn joint_interpolation(a: &Joints, b: &Joints, step: f64) -> Vec<Joints> {
     let biggest = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
     let n = ((biggest / step).ceil() as usize).max(1);
@@ -569,6 +601,28 @@ mod tests {
 
     fn g(opening: f64) -> GripperPose {
         GripperPose { pose: Pose::identity(), opening }
+    }
+
+    #[test]
+    fn transit_keeps_the_grip_site_on_the_straight_line() {
+        let arm = crate::sawyer::Sawyer::load_default().unwrap();
+        let planner = Planner::new(&arm, crate::plan::IkParams::default());
+        let from: Joints = [0.0, -0.8, 0.0, 1.6, 0.0, 0.8, 0.0];
+        let a = arm.forward(&from);
+        let to = Pose::from_parts((a.translation.vector + nalgebra::Vector3::new(0.15, -0.2, -0.05)).into(), a.rotation);
+        let cfg = Config::default();
+        let q = transit(&planner, &from, &to, &cfg).expect("a continuous line");
+        assert!(q.len() > 10, "{}", q.len());
+        assert!(max_joint_step(&q[0], &from) < 1e-6);
+        let end = arm.forward(&q[q.len() - 1]);
+        assert!((end.translation.vector - to.translation.vector).norm() < 1e-3);
+        // Every step on the segment between the two grip-site positions (no swing down).
+        let (p0, p1) = (a.translation.vector, to.translation.vector);
+        for qi in &q {
+            let p = arm.forward(qi).translation.vector;
+            let t = ((p - p0).dot(&(p1 - p0)) / (p1 - p0).norm_squared()).clamp(0.0, 1.0);
+            assert!((p - (p0 + (p1 - p0) * t)).norm() < 2e-3, "{p:?} off the line");
+        }
     }
 
     #[test]

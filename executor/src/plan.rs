@@ -126,6 +126,10 @@ impl<'a> Planner<'a> {
         &self.params
     }
 
+    pub fn robot(&self) -> &'a Sawyer {
+        self.robot
+    }
+
     /// `q` clamped to `LIMIT_MARGIN` inside the joint limits: the timed spline through a
     /// waypoint exactly at a limit overshoots it by a hair, which the plan's validation refuses.
     fn inside(&self, q: &Joints) -> Joints {
