@@ -414,85 +414,97 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
     let in_base = if wipe { crate::gripper::point_down(&in_base, &table.normal.into_inner(), crate::safety::CLOSED_FINGERTIP_REACH_M) } else { in_base };
     // The 2F-85 is symmetric under a half turn about its approach axis: take the equivalent
     // orientation nearer the wrist's now, so IK need not turn the wrist round.
-    let (mut in_base, turned) = crate::gripper::nearer_half_turn(&in_base, &robot.forward(&cfg.start).rotation);
-    // The trajectory sits on the live table (see safety::fit_to_table): raised when the
-    // demonstrations went under it, and for wiping (contact along the table) snapped onto it.
-    let margin = cfg.table_margin.unwrap_or(if interaction == Interaction::Grasp { 0.02 } else { 0.005 });
-    let target = if wipe { cfg.wipe_depth } else { margin + 0.002 };
-    let table_fit = crate::safety::fit_to_table(&mut in_base, &table, target, wipe, cfg.max_table_shift);
-    // Contact motions (press, push, wipe) also get each pose that is still under the table laid
-    // onto it (safety::clamp_to_table); a grasp that no bounded shift lifts off the table is
-    // left for safety to refuse, as a wrong fit it is.
-    let mut clamped = if interaction == Interaction::Grasp { 0 } else { crate::safety::clamp_to_table(&mut in_base, &table, target) };
-    if wipe {
-        clamped += crate::safety::press_onto_table(&mut in_base, &table, target, cfg.wipe_contact_band);
-    }
-    let dense = densify_gripper_path(&in_base, cfg.max_step_m, cfg.max_step_rad);
-    let dense_closed: Vec<f64> = dense.iter().map(|g| if g.opening < 0.5 { 1.0 } else { 0.0 }).collect();
-    timer.done(
-        "gripper",
-        format!(
-            "{interaction:?}: {} poses ({trimmed_start} at the start and {trimmed_end} at the end under the table dropped) → {} waypoints{}; lowest point {:.3} m above the table, moved {:+.3} m{}, {clamped} poses laid onto it",
-            in_base.len(),
-            dense.len(),
-            if turned { " (half turn about the approach axis)" } else { "" },
-            table_fit.lowest_before_m,
-            table_fit.shift_m,
-            if table_fit.exceeded { format!(" (needed more than the {:.2} m bound)", cfg.max_table_shift) } else { String::new() }
-        ),
-    );
-
-    // 5. IK: a joint-space move from the start configuration to a pre-approach pose above the
-    // first one (clear of the table), a straight line down to it, then the trajectory; the
-    // first pose's IK branches are tried nearest-first until the whole path is continuous.
-    let planner = Planner::new(robot, cfg.ik.clone());
-    let lift = table.normal.into_inner() * cfg.approach_height;
-    let mut above = dense[0];
-    above.pose.translation.vector += lift;
-    let line = densify_gripper_path(&[above, dense[0]], cfg.max_step_m, cfg.max_step_rad);
-    let lead = line.len() - 1;
-    let targets: Vec<Pose> = line[..lead].iter().chain(&dense).map(|g| g.pose).collect();
-    // The start configuration may hold the gripper low beside the table (rpx-sim's ready pose
-    // does): rise from it along the table normal first, so the move towards the pre-approach
-    // pose does not sweep the fingers over the table top on the way.
-    let mut risen = vec![cfg.start];
-    let start_pose = robot.forward(&cfg.start);
-    let rise = Pose::from_parts((start_pose.translation.vector + lift).into(), start_pose.rotation);
-    let rise_line: Vec<Pose> = densify_gripper_path(&[GripperPose { pose: start_pose, opening: 1.0 }, GripperPose { pose: rise, opening: 1.0 }], cfg.max_step_m, cfg.max_step_rad).iter().map(|g| g.pose).collect();
-    let rise_path = planner.solve_path(&rise_line, &cfg.start);
-    if rise_path.solutions.iter().all(|s| s.is_ok()) {
-        risen.extend(rise_path.solutions.iter().skip(1).filter_map(|s| s.as_ref().ok().copied()));
-    }
-    let risen_last = *risen.last().unwrap_or(&cfg.start);
-    // Then across to the pre-approach pose in a straight line of the grip site (transit), and
-    // the trajectory solved on from where that line ends, so no joint-space swing (which can
-    // bring the wrist down onto the table between two high poses) is needed; where the line
-    // has no continuous solution, or the trajectory cannot go on from its end, the trajectory
-    // is solved from the start configuration and reached by a joint-space move.
-    let line = transit(&planner, &risen_last, &above.pose, cfg);
-    let from_line = line.as_ref().and_then(|l| l.last()).and_then(|end| planner.solve_trajectory(&targets, end, 8).ok().filter(|(q, _)| max_joint_step(q, end) < 0.3));
-    let (q_above, rest, line) = match (from_line, line) {
-        (Some((q, rest)), Some(line)) => (q, rest, line),
-        _ => {
-            let (q, rest) = planner.solve_trajectory(&targets, &cfg.start, 8).map_err(|e| ExecError::Ik(format!("pre-approach pose: {e}")))?;
-            (q, rest, joint_interpolation(&risen_last, &q, 0.1))
+    let (nearer, turned) = crate::gripper::nearer_half_turn(&in_base, &robot.forward(&cfg.start).rotation);
+    // The other half turn is the same grasp too, with the wrist on the other side of the
+    // approach axis: where the nearer one fails IK or safety (the Sawyer's wrist offset puts
+    // right_j5 below a low horizontal gripper, onto the table), it is planned instead.
+    let other: Vec<GripperPose> = nearer.iter().map(crate::gripper::half_turn).collect();
+    let mut plan_poses = |mut in_base: Vec<GripperPose>, turned: bool, timer: &mut Timer| -> Result<(Vec<GripperPose>, Vec<Joints>, Vec<f64>, f64), ExecError> {
+        // The trajectory sits on the live table (see safety::fit_to_table): raised when the
+        // demonstrations went under it, and for wiping (contact along the table) snapped onto it.
+        let margin = cfg.table_margin.unwrap_or(if interaction == Interaction::Grasp { 0.02 } else { 0.005 });
+        let target = if wipe { cfg.wipe_depth } else { margin + 0.002 };
+        let table_fit = crate::safety::fit_to_table(&mut in_base, &table, target, wipe, cfg.max_table_shift);
+        // Contact motions (press, push, wipe) also get each pose that is still under the table laid
+        // onto it (safety::clamp_to_table); a grasp that no bounded shift lifts off the table is
+        // left for safety to refuse, as a wrong fit it is.
+        let mut clamped = if interaction == Interaction::Grasp { 0 } else { crate::safety::clamp_to_table(&mut in_base, &table, target) };
+        if wipe {
+            clamped += crate::safety::press_onto_table(&mut in_base, &table, target, cfg.wipe_contact_band);
         }
-    };
-    let mut approach: Vec<Joints> = risen[..risen.len() - 1].to_vec();
-    approach.extend(&line[..line.len().saturating_sub(1)]);
-    approach.extend(joint_interpolation(line.last().unwrap_or(&risen_last), &q_above, 0.1));
-    let mut path = JointPath { targets: approach.iter().map(|q| robot.forward(q)).collect(), solutions: approach.iter().map(|q| Ok(*q)).collect() };
-    let failed = rest.solutions.iter().filter(|s| s.is_err()).count();
-    path.targets.extend(rest.targets);
-    path.solutions.extend(rest.solutions);
-    let mut all_closed = vec![dense_closed[0]; approach.len() + lead];
-    all_closed.extend(&dense_closed);
-    timer.done("IK", format!("{} waypoints ({} approach), {failed} without a solution", path.solutions.len(), approach.len() + lead));
+        let dense = densify_gripper_path(&in_base, cfg.max_step_m, cfg.max_step_rad);
+        let dense_closed: Vec<f64> = dense.iter().map(|g| if g.opening < 0.5 { 1.0 } else { 0.0 }).collect();
+        timer.done(
+            "gripper",
+            format!(
+                "{interaction:?}: {} poses ({trimmed_start} at the start and {trimmed_end} at the end under the table dropped) → {} waypoints{}; lowest point {:.3} m above the table, moved {:+.3} m{}, {clamped} poses laid onto it",
+                in_base.len(),
+                dense.len(),
+                if turned { " (half turn about the approach axis)" } else { "" },
+                table_fit.lowest_before_m,
+                table_fit.shift_m,
+                if table_fit.exceeded { format!(" (needed more than the {:.2} m bound)", cfg.max_table_shift) } else { String::new() }
+            ),
+        );
 
-    // 6. Safety, then timing per gripper segment.
-    let limits = SafetyLimits { table_margin: margin, ..SafetyLimits::sawyer(table) };
-    let unsafe_ = |violation: SafetyViolation| ExecError::Safety { violation, normal: [table.normal.x, table.normal.y, table.normal.z], offset: table.offset };
-    let joints = check_path(robot, &path, &cfg.start, &limits).map_err(unsafe_)?;
+        // 5. IK: a joint-space move from the start configuration to a pre-approach pose above the
+        // first one (clear of the table), a straight line down to it, then the trajectory; the
+        // first pose's IK branches are tried nearest-first until the whole path is continuous.
+        let planner = Planner::new(robot, cfg.ik.clone());
+        let lift = table.normal.into_inner() * cfg.approach_height;
+        let mut above = dense[0];
+        above.pose.translation.vector += lift;
+        let line = densify_gripper_path(&[above, dense[0]], cfg.max_step_m, cfg.max_step_rad);
+        let lead = line.len() - 1;
+        let targets: Vec<Pose> = line[..lead].iter().chain(&dense).map(|g| g.pose).collect();
+        // The start configuration may hold the gripper low beside the table (rpx-sim's ready pose
+        // does): rise from it along the table normal first, so the move towards the pre-approach
+        // pose does not sweep the fingers over the table top on the way.
+        let mut risen = vec![cfg.start];
+        let start_pose = robot.forward(&cfg.start);
+        let rise = Pose::from_parts((start_pose.translation.vector + lift).into(), start_pose.rotation);
+        let rise_line: Vec<Pose> = densify_gripper_path(&[GripperPose { pose: start_pose, opening: 1.0 }, GripperPose { pose: rise, opening: 1.0 }], cfg.max_step_m, cfg.max_step_rad).iter().map(|g| g.pose).collect();
+        let rise_path = planner.solve_path(&rise_line, &cfg.start);
+        if rise_path.solutions.iter().all(|s| s.is_ok()) {
+            risen.extend(rise_path.solutions.iter().skip(1).filter_map(|s| s.as_ref().ok().copied()));
+        }
+        let risen_last = *risen.last().unwrap_or(&cfg.start);
+        // Then across to the pre-approach pose in a straight line of the grip site (transit), and
+        // the trajectory solved on from where that line ends, so no joint-space swing (which can
+        // bring the wrist down onto the table between two high poses) is needed; where the line
+        // has no continuous solution, or the trajectory cannot go on from its end, the trajectory
+        // is solved from the start configuration and reached by a joint-space move.
+        let line = transit(&planner, &risen_last, &above.pose, cfg);
+        let from_line = line.as_ref().and_then(|l| l.last()).and_then(|end| planner.solve_trajectory(&targets, end, 8).ok().filter(|(q, _)| max_joint_step(q, end) < 0.3));
+        let (q_above, rest, line) = match (from_line, line) {
+            (Some((q, rest)), Some(line)) => (q, rest, line),
+            _ => {
+                let (q, rest) = planner.solve_trajectory(&targets, &cfg.start, 8).map_err(|e| ExecError::Ik(format!("pre-approach pose: {e}")))?;
+                (q, rest, joint_interpolation(&risen_last, &q, 0.1))
+            }
+        };
+        let mut approach: Vec<Joints> = risen[..risen.len() - 1].to_vec();
+        approach.extend(&line[..line.len().saturating_sub(1)]);
+        approach.extend(joint_interpolation(line.last().unwrap_or(&risen_last), &q_above, 0.1));
+        let mut path = JointPath { targets: approach.iter().map(|q| robot.forward(q)).collect(), solutions: approach.iter().map(|q| Ok(*q)).collect() };
+        let failed = rest.solutions.iter().filter(|s| s.is_err()).count();
+        path.targets.extend(rest.targets);
+        path.solutions.extend(rest.solutions);
+        let mut all_closed = vec![dense_closed[0]; approach.len() + lead];
+        all_closed.extend(&dense_closed);
+        timer.done("IK", format!("{} waypoints ({} approach), {failed} without a solution", path.solutions.len(), approach.len() + lead));
+
+        // 6. Safety, then timing per gripper segment.
+        let limits = SafetyLimits { table_margin: margin, ..SafetyLimits::sawyer(table) };
+        let unsafe_ = |violation: SafetyViolation| ExecError::Safety { violation, normal: [table.normal.x, table.normal.y, table.normal.z], offset: table.offset };
+        let joints = check_path(robot, &path, &cfg.start, &limits).map_err(unsafe_)?;
+        Ok((in_base, joints, all_closed, margin))
+    };
+    let (in_base, joints, all_closed, margin) = match plan_poses(nearer, turned, &mut timer) {
+        Ok(planned) => planned,
+        Err(first @ (ExecError::Ik(_) | ExecError::Safety { .. })) => plan_poses(other, !turned, &mut timer).map_err(|_| first)?,
+        Err(e) => return Err(e),
+    };
     let timing = TimingLimits::from_robot(robot, cfg.velocity_scale, cfg.acceleration);
     let mut plan = timed_plan(command, interaction, &joints, &all_closed, &timing, cfg)?;
     // The spline through waypoints next to a joint limit can overshoot it by a milliradian or
@@ -535,8 +547,6 @@ pub fn closure(mapped: &[GripperPose], interaction: Interaction) -> Vec<f64> {
     mapped.iter().map(|g| if g.opening < mid { 1.0 } else { 0.0 }).collect()
 }
 
-/// Configurations from `a` to `b` (inclusive of both), no joint moving more than `step` rad
-/// between neighbours.
 /// The grip site's straight line (SLERP for its orientation) from joints `from` to pose `to`,
 /// solved by IK warm-started along it: the joints at each step, `from` first, or `None` where a
 /// step has no solution or jumps (another IK branch).
@@ -552,6 +562,8 @@ fn max_joint_step(a: &Joints, b: &Joints) -> f64 {
     a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
 }
 
+/// Configurations from `a` (included) towards `b` (excluded), no joint moving more than `step`
+/// rad between neighbours.
 fn joint_interpolation(a: &Joints, b: &Joints, step: f64) -> Vec<Joints> {
     let biggest = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
     let n = ((biggest / step).ceil() as usize).max(1);
