@@ -419,7 +419,7 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
     // approach axis: where the nearer one fails IK or safety (the Sawyer's wrist offset puts
     // right_j5 below a low horizontal gripper, onto the table), it is planned instead.
     let other: Vec<GripperPose> = nearer.iter().map(crate::gripper::half_turn).collect();
-    let mut plan_poses = |mut in_base: Vec<GripperPose>, turned: bool, timer: &mut Timer| -> Result<(Vec<GripperPose>, Vec<Joints>, Vec<f64>, f64), ExecError> {
+    let plan_poses = |mut in_base: Vec<GripperPose>, turned: bool, timer: &mut Timer| -> Result<(Vec<GripperPose>, Vec<Joints>, Vec<f64>, f64), ExecError> {
         // The trajectory sits on the live table (see safety::fit_to_table): raised when the
         // demonstrations went under it, and for wiping (contact along the table) snapped onto it.
         let margin = cfg.table_margin.unwrap_or(if interaction == Interaction::Grasp { 0.02 } else { 0.005 });
