@@ -295,6 +295,54 @@ pub fn press_onto_table(poses: &mut [crate::gripper::GripperPose], table: &Plane
     moved
 }
 
+/// Scrub: where the path lies on the table at `target` (wiping strokes after
+/// [`press_onto_table`]), add a side-to-side sweep of ± `amplitude` across the strokes' main
+/// direction (the principal axis of the contact points on the table), one sweep every
+/// `wavelength` of path, resampled finely enough to follow it. A person wipes with a palm and
+/// fingers some 15 cm long across each stroke; the closed 2F-85's fingertip pads are 2 cm wide,
+/// so following the palm's path alone leaves stripes of the spot untouched. Returns the poses
+/// and how many were on the table.
+pub fn scrub(poses: &[crate::gripper::GripperPose], table: &Plane, target: f64, amplitude: f64, wavelength: f64) -> (Vec<crate::gripper::GripperPose>, usize) {
+    let on_table = |g: &crate::gripper::GripperPose| (lowest_gripper_height(g, table) - target).abs() < 1e-3;
+    let contacts: Vec<nalgebra::Vector3<f64>> = poses.iter().filter(|g| on_table(g)).map(|g| g.pose.translation.vector).collect();
+    if contacts.len() < 3 || amplitude <= 0.0 || wavelength <= 0.0 {
+        return (poses.to_vec(), contacts.len());
+    }
+    let n = table.normal.into_inner();
+    let centroid = contacts.iter().sum::<nalgebra::Vector3<f64>>() / contacts.len() as f64;
+    let cov = contacts.iter().fold(nalgebra::Matrix3::zeros(), |c, p| {
+        let d = (p - centroid) - n * n.dot(&(p - centroid));
+        c + d * d.transpose()
+    });
+    let eig = cov.symmetric_eigen();
+    let main = eig.eigenvectors.column(eig.eigenvalues.imax()).into_owned();
+    let Some(across) = n.cross(&main).try_normalize(1e-9) else { return (poses.to_vec(), contacts.len()) };
+    let step = wavelength / 8.0;
+    let mut out = Vec::with_capacity(poses.len() * 2);
+    let mut s = 0.0;
+    let sweep = |g: crate::gripper::GripperPose, s: f64| {
+        let mut g = g;
+        g.pose.translation.vector += across * amplitude * (std::f64::consts::TAU * s / wavelength).sin();
+        g
+    };
+    for (i, g) in poses.iter().enumerate() {
+        if i > 0 && on_table(&poses[i - 1]) && on_table(g) {
+            let a = &poses[i - 1];
+            let d = (g.pose.translation.vector - a.pose.translation.vector).norm();
+            let k = (d / step).ceil().max(1.0) as usize;
+            for j in 1..k {
+                let t = j as f64 / k as f64;
+                out.push(sweep(crate::gripper::interpolate_gripper(a, g, t), s + d * t));
+            }
+            s += d;
+            out.push(sweep(*g, s));
+        } else {
+            out.push(if on_table(g) { sweep(*g, s) } else { *g });
+        }
+    }
+    (out, contacts.len())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -425,6 +473,33 @@ mod tests {
             let h = lowest_gripper_height(g, &table);
             let expected = (0.2 - 0.05 * k as f64).max(0.005);
             assert!((h - expected).abs() < 1e-9, "pose {k}: {h} vs {expected}");
+        }
+    }
+
+    #[test]
+    fn scrubbing_sweeps_across_the_strokes_and_only_on_the_table() {
+        let table = Plane::horizontal(0.0);
+        let down = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), std::f64::consts::PI);
+        let at = |x: f64, y: f64, z: f64| crate::gripper::GripperPose { pose: Pose::from_parts(nalgebra::Translation3::new(x, y, z + CLOSED_FINGERTIP_REACH_M), down), opening: 0.0 };
+        // In the air, then three strokes back and forth along y on the table, then up.
+        let mut p = vec![at(0.6, 0.0, 0.1)];
+        for (k, y) in [-0.05, 0.05, -0.05, 0.05].iter().enumerate() {
+            p.push(at(0.6 + 0.001 * k as f64, *y, -0.002));
+        }
+        p.push(at(0.6, 0.05, 0.1));
+        let (out, on) = scrub(&p, &table, -0.002, 0.015, 0.03);
+        assert_eq!(on, 4);
+        // Resampled along the 30 cm of strokes at 3.75 mm.
+        assert!(out.len() > 80, "{}", out.len());
+        // Ends in the air untouched; the sweep is across the strokes (x), within the amplitude,
+        // and reaches it; every scrubbed pose stays on the table.
+        assert_eq!(out[0], p[0]);
+        assert_eq!(out[out.len() - 1], p[5]);
+        let xs: Vec<f64> = out[1..out.len() - 1].iter().map(|g| g.pose.translation.x - 0.6).collect();
+        assert!(xs.iter().all(|x| x.abs() <= 0.015 + 0.004), "{xs:?}");
+        assert!(xs.iter().any(|x| x.abs() > 0.013));
+        for g in &out[1..out.len() - 1] {
+            assert!((lowest_gripper_height(g, &table) + 0.002).abs() < 1e-6);
         }
     }
 
