@@ -16,8 +16,8 @@
 //! ([`crate::gripper::end_at_lift_apex`]), and the trajectory is put onto the live table
 //! ([`crate::safety::fit_to_table`]: a shift of at most `max_table_shift`; for contact motions
 //! also [`crate::safety::clamp_to_table`] per pose, and wiping strokes pressed onto it,
-//! [`crate::safety::press_onto_table`], then scrubbed across, [`crate::safety::scrub`]). IK rises `approach_height` straight up from the start,
-//! crosses to a pre-approach pose `approach_height` above the first pose in a straight line of
+//! [`crate::safety::press_onto_table`], then scrubbed across, [`crate::safety::scrub`]). IK
+//! rises `approach_height` straight up from the start, crosses to a pre-approach pose `approach_height` above the first pose in a straight line of
 //! the grip site (a joint-space move only where that line has no continuous IK solution), then
 //! follows a straight line down and the trajectory, trying the first pose's IK branches
 //! nearest-first ([`Planner::solve_trajectory`]).
@@ -54,7 +54,7 @@ use crate::gripper::{densify_gripper_path, hands_to_gripper, GripperParams, Grip
 use crate::imitate::{geometric, kat, replay, DemoFit, Demonstration, ImitateError, LivePoints, Method};
 use crate::keypoints::{common_keypoints_near, match_live, patch_points, KeypointParams, LiveKeypoint, PatchSet};
 use crate::observation::{Observation, TableParams};
-use crate::plan::{time_parameterise, IkParams, JointPath, Planner, TimingLimits};
+use crate::plan::{max_jump, time_parameterise, IkParams, JointPath, Planner, TimingLimits};
 use crate::retrieve::{Retrieval, RetrievalParams};
 use crate::safety::{check_path, check_timing, SafetyLimits, SafetyViolation};
 use crate::sawyer::{Joints, Sawyer};
@@ -442,7 +442,7 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
             clamped += crate::safety::press_onto_table(&mut in_base, &table, target, cfg.wipe_contact_band);
         }
         let dense = densify_gripper_path(&in_base, cfg.max_step_m, cfg.max_step_rad);
-        let dense = if wipe { crate::safety::scrub(&dense, &table, target, cfg.wipe_scrub_amplitude, cfg.wipe_scrub_wavelength).0 } else { dense };
+        let dense = if wipe { crate::safety::scrub(&dense, &table, target, cfg.wipe_scrub_amplitude, cfg.wipe_scrub_wavelength) } else { dense };
         let dense_closed: Vec<f64> = dense.iter().map(|g| if g.opening < 0.5 { 1.0 } else { 0.0 }).collect();
         timer.done(
             "gripper",
@@ -485,7 +485,7 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
         // has no continuous solution, or the trajectory cannot go on from its end, the trajectory
         // is solved from the start configuration and reached by a joint-space move.
         let line = transit(&planner, &risen_last, &above.pose, cfg);
-        let from_line = line.as_ref().and_then(|l| l.last()).and_then(|end| planner.solve_trajectory(&targets, end, 8).ok().filter(|(q, _)| max_joint_step(q, end) < 0.3));
+        let from_line = line.as_ref().and_then(|l| l.last()).and_then(|end| planner.solve_trajectory(&targets, end, 8).ok().filter(|(q, _)| max_jump(q, end).1 <= planner.params().max_joint_jump));
         let (q_above, rest, line) = match (from_line, line) {
             (Some((q, rest)), Some(line)) => (q, rest, line),
             _ => {
@@ -558,25 +558,19 @@ pub fn closure(mapped: &[GripperPose], interaction: Interaction) -> Vec<f64> {
 }
 
 /// The grip site's straight line (SLERP for its orientation) from joints `from` to pose `to`,
-/// solved by IK warm-started along it: the joints at each step, `from` first, or `None` where a
-/// step has no solution or jumps (another IK branch).
+/// solved by IK warm-started along it: the joints at each step, `from`'s pose first, or `None`
+/// where a step has no solution within the planner's `max_joint_jump` of the one before
+/// ([`Planner::solve_path`]).
 fn transit(planner: &Planner, from: &Joints, to: &Pose, cfg: &Config) -> Option<Vec<Joints>> {
     let ends = [GripperPose { pose: planner.robot().forward(from), opening: 1.0 }, GripperPose { pose: *to, opening: 1.0 }];
     let line: Vec<Pose> = densify_gripper_path(&ends, cfg.max_step_m, cfg.max_step_rad).iter().map(|g| g.pose).collect();
-    let q: Vec<Joints> = planner.solve_path(&line, from).solutions.into_iter().collect::<Result<_, _>>().ok()?;
-    let continuous = q.windows(2).all(|w| max_joint_step(&w[0], &w[1]) < 0.3) && q.first().is_some_and(|f| max_joint_step(f, from) < 0.3);
-    continuous.then_some(q)
-}
-
-fn max_joint_step(a: &Joints, b: &Joints) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+    planner.solve_path(&line, from).solutions.into_iter().collect::<Result<_, _>>().ok()
 }
 
 /// Configurations from `a` (included) towards `b` (excluded), no joint moving more than `step`
 /// rad between neighbours.
 fn joint_interpolation(a: &Joints, b: &Joints, step: f64) -> Vec<Joints> {
-    let biggest = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
-    let n = ((biggest / step).ceil() as usize).max(1);
+    let n = ((max_jump(a, b).1 / step).ceil() as usize).max(1);
     (0..n).map(|k| std::array::from_fn(|j| a[j] + (b[j] - a[j]) * k as f64 / n as f64)).collect()
 }
 
@@ -635,7 +629,7 @@ mod tests {
         let cfg = Config::default();
         let q = transit(&planner, &from, &to, &cfg).expect("a continuous line");
         assert!(q.len() > 10, "{}", q.len());
-        assert!(max_joint_step(&q[0], &from) < 1e-6);
+        assert!(max_jump(&q[0], &from).1 < 1e-6);
         let end = arm.forward(&q[q.len() - 1]);
         assert!((end.translation.vector - to.translation.vector).norm() < 1e-3);
         // Every step on the segment between the two grip-site positions (no swing down).

@@ -113,7 +113,8 @@ impl Attempt {
     }
 }
 
-fn max_jump(a: &Joints, b: &Joints) -> (usize, f64) {
+/// The joint that moves most from `a` to `b`, and by how much (rad).
+pub(crate) fn max_jump(a: &Joints, b: &Joints) -> (usize, f64) {
     a.iter().zip(b).map(|(x, y)| (x - y).abs()).enumerate().fold((0, 0.0), |best, (i, d)| if d > best.1 { (i, d) } else { best })
 }
 

@@ -264,16 +264,22 @@ pub fn trim_under_table(poses: &mut Vec<crate::gripper::GripperPose>, table: &Pl
 /// the clip goes on, so no single shift puts it on the table; clamping keeps what is above and
 /// lays what is below onto the table (for a wipe, that is the stroke along it).
 pub fn clamp_to_table(poses: &mut [crate::gripper::GripperPose], table: &Plane, target: f64) -> usize {
-    let mut raised = 0;
+    lay_onto(poses, table, target, |h| h < target)
+}
+
+/// Move each pose whose lowest gripper point's height `h` satisfies `pick` along the table
+/// normal until that point is `target` above the table; returns how many moved.
+fn lay_onto(poses: &mut [crate::gripper::GripperPose], table: &Plane, target: f64, pick: impl Fn(f64) -> bool) -> usize {
     let n = table.normal.into_inner();
+    let mut moved = 0;
     for g in poses.iter_mut() {
         let h = lowest_gripper_height(g, table);
-        if h.is_finite() && h < target {
+        if h.is_finite() && pick(h) {
             g.pose.translation.vector += n * (target - h);
-            raised += 1;
+            moved += 1;
         }
     }
-    raised
+    moved
 }
 
 /// Lay each pose whose lowest gripper point is less than `band` above `target` onto `target`
@@ -283,16 +289,7 @@ pub fn clamp_to_table(poses: &mut [crate::gripper::GripperPose], table: &Plane, 
 /// the strokes would pass above the spot. Poses higher than the band (the approach and the
 /// lift-off) keep their height.
 pub fn press_onto_table(poses: &mut [crate::gripper::GripperPose], table: &Plane, target: f64, band: f64) -> usize {
-    let n = table.normal.into_inner();
-    let mut moved = 0;
-    for g in poses.iter_mut() {
-        let h = lowest_gripper_height(g, table);
-        if h.is_finite() && h > target && h < target + band {
-            g.pose.translation.vector -= n * (h - target);
-            moved += 1;
-        }
-    }
-    moved
+    lay_onto(poses, table, target, |h| h > target && h < target + band)
 }
 
 /// Scrub: where the path lies on the table at `target` (wiping strokes after
@@ -300,13 +297,12 @@ pub fn press_onto_table(poses: &mut [crate::gripper::GripperPose], table: &Plane
 /// direction (the principal axis of the contact points on the table), one sweep every
 /// `wavelength` of path, resampled finely enough to follow it. A person wipes with a palm and
 /// fingers some 15 cm long across each stroke; the closed 2F-85's fingertip pads are 2 cm wide,
-/// so following the palm's path alone leaves stripes of the spot untouched. Returns the poses
-/// and how many were on the table.
-pub fn scrub(poses: &[crate::gripper::GripperPose], table: &Plane, target: f64, amplitude: f64, wavelength: f64) -> (Vec<crate::gripper::GripperPose>, usize) {
+/// so following the palm's path alone leaves stripes of the spot untouched.
+pub fn scrub(poses: &[crate::gripper::GripperPose], table: &Plane, target: f64, amplitude: f64, wavelength: f64) -> Vec<crate::gripper::GripperPose> {
     let on_table = |g: &crate::gripper::GripperPose| (lowest_gripper_height(g, table) - target).abs() < 1e-3;
     let contacts: Vec<nalgebra::Vector3<f64>> = poses.iter().filter(|g| on_table(g)).map(|g| g.pose.translation.vector).collect();
     if contacts.len() < 3 || amplitude <= 0.0 || wavelength <= 0.0 {
-        return (poses.to_vec(), contacts.len());
+        return poses.to_vec();
     }
     let n = table.normal.into_inner();
     let centroid = contacts.iter().sum::<nalgebra::Vector3<f64>>() / contacts.len() as f64;
@@ -316,7 +312,7 @@ pub fn scrub(poses: &[crate::gripper::GripperPose], table: &Plane, target: f64, 
     });
     let eig = cov.symmetric_eigen();
     let main = eig.eigenvectors.column(eig.eigenvalues.imax()).into_owned();
-    let Some(across) = n.cross(&main).try_normalize(1e-9) else { return (poses.to_vec(), contacts.len()) };
+    let Some(across) = n.cross(&main).try_normalize(1e-9) else { return poses.to_vec() };
     let step = wavelength / 8.0;
     let mut out = Vec::with_capacity(poses.len() * 2);
     let mut s = 0.0;
@@ -340,7 +336,7 @@ pub fn scrub(poses: &[crate::gripper::GripperPose], table: &Plane, target: f64, 
             out.push(if on_table(g) { sweep(*g, s) } else { *g });
         }
     }
-    (out, contacts.len())
+    out
 }
 
 #[cfg(test)]
@@ -487,8 +483,8 @@ mod tests {
             p.push(at(0.6 + 0.001 * k as f64, *y, -0.002));
         }
         p.push(at(0.6, 0.05, 0.1));
-        let (out, on) = scrub(&p, &table, -0.002, 0.015, 0.03);
-        assert_eq!(on, 4);
+        assert_eq!(p.iter().filter(|g| (lowest_gripper_height(g, &table) + 0.002).abs() < 1e-3).count(), 4);
+        let out = scrub(&p, &table, -0.002, 0.015, 0.03);
         // Resampled along the 30 cm of strokes at 3.75 mm.
         assert!(out.len() > 80, "{}", out.len());
         // Ends in the air untouched; the sweep is across the strokes (x), within the amplitude,
