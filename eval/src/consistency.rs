@@ -15,6 +15,7 @@
 //! ```
 use nalgebra::Point3;
 use rpx_core::index::Index;
+use rpx_core::hand::{HandPose, Handedness};
 use rpx_executor::keypoints::{common_keypoints_near, KeypointParams, PatchSet};
 use serde::{Deserialize, Serialize};
 
@@ -65,12 +66,17 @@ fn spread_of(index: &Index, truth: &Truth, rows: &[usize], params: &KeypointPara
         let label = format!("{}#{}", clip.recording, clip.index);
         let doc = index.descriptors(clip).map_err(|e| format!("{label}: {e}"))?.ok_or_else(|| format!("{label}: no descriptors"))?;
         let bytes = index.object(&doc.descriptors).map_err(|e| format!("{label}: {e}"))?;
-        sets.push(PatchSet::from_document(&doc, &bytes, &label).map_err(|e| e.to_string())?);
+        let mut set = PatchSet::from_document(&doc, &bytes, &label).map_err(|e| e.to_string())?;
+        let traj = index.trajectory(clip).map_err(|e| format!("{label}: {e}"))?.ok_or_else(|| format!("{label}: no hand trajectory"))?;
+        // As rpx-exec: no keypoint on the person's hand in the first frame.
+        if let Some(first) = traj.joints.first() {
+            set.mask_hand(&HandPose { handedness: Handedness::Right, joints: *first, confidence: [1.0; 21] });
+        }
+        sets.push(set);
         let f = truth.frames.get(doc.frame as usize).ok_or_else(|| format!("{label}: described frame {} is not in the ground truth", doc.frame))?;
         let obj = f.object.ok_or_else(|| format!("{label}: no ground-truth object pose at frame {}", doc.frame))?;
         to_object.push(obj.inverse() * f.camera);
         if focus.is_none() {
-            let traj = index.trajectory(clip).map_err(|e| format!("{label}: {e}"))?.ok_or_else(|| format!("{label}: no hand trajectory"))?;
             // Every joint of every frame, as rpx-exec focuses on the reference demo's hand.
             focus = Some(traj.joints.iter().flat_map(|j| j.iter().map(|p| Point3::new(p[0] as f64, p[1] as f64, p[2] as f64))).collect::<Vec<_>>());
         }

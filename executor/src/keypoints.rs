@@ -48,6 +48,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use rpx_core::camera::CameraIntrinsics;
+use rpx_core::hand::{HandJoint, HandPose, NUM_JOINTS};
 use rpx_core::index::skill::FirstFrameDescriptorsDoc;
 use rpx_models::dino::{PatchDescriptors, PatchGrid, PatchView};
 use serde::Serialize;
@@ -172,6 +173,49 @@ impl PatchSet {
     }
     fn describe(&self) -> String {
         self.grid.map(|g| format!("{}×{}", g.grid_w, g.grid_h)).unwrap_or_else(|| format!("{} patches", self.len()))
+    }
+
+    /// Forget the 3D points of the patches that show the person's `hand` or forearm (same camera
+    /// frame as the points), so no keypoint lands on them: the hand is in a different place in
+    /// every clip's first frame and absent from the live frame. Returns how many were masked.
+    pub fn mask_hand(&mut self, hand: &HandPose) -> usize {
+        let region = HandRegion::new(hand);
+        let mut masked = 0;
+        for p in self.points.iter_mut() {
+            if p.is_some_and(|q| region.contains(&q)) {
+                *p = None;
+                masked += 1;
+            }
+        }
+        masked
+    }
+}
+
+/// The space a hand and its forearm take up: a ball around every joint and a capsule from the
+/// wrist back along the forearm (the forearm has no joints of its own in MediaPipe's 21).
+struct HandRegion {
+    joints: [Point3<f64>; NUM_JOINTS],
+    wrist: Point3<f64>,
+    elbow: Point3<f64>,
+}
+
+impl HandRegion {
+    /// Around each joint: the finger's half thickness and the depth's patch-level blur.
+    const JOINT_RADIUS: f64 = 0.035;
+    const FOREARM_RADIUS: f64 = 0.05;
+    const FOREARM_LENGTH: f64 = 0.30;
+
+    fn new(hand: &HandPose) -> Self {
+        let joints = HandJoint::ALL.map(|j| hand.point(j));
+        let wrist = hand.point(HandJoint::Wrist);
+        let back = (wrist - hand.point(HandJoint::MiddleMcp)).try_normalize(1e-9).unwrap_or_else(nalgebra::Vector3::zeros);
+        Self { joints, wrist, elbow: wrist + back * Self::FOREARM_LENGTH }
+    }
+
+    fn contains(&self, p: &Point3<f64>) -> bool {
+        let axis = self.elbow - self.wrist;
+        let t = if axis.norm_squared() > 0.0 { ((p - self.wrist).dot(&axis) / axis.norm_squared()).clamp(0.0, 1.0) } else { 0.0 };
+        (p - (self.wrist + axis * t)).norm() < Self::FOREARM_RADIUS || self.joints.iter().any(|j| (p - j).norm() < Self::JOINT_RADIUS)
     }
 }
 
@@ -641,6 +685,23 @@ mod tests {
         let e = common_keypoints(&[sets[0].clone(), other], &KeypointParams { k: 3, ..Default::default() }).unwrap_err();
         assert!(matches!(e, KeypointError::Mismatch { clip: 1, .. }), "{e}");
         assert!(PatchSet::from_rows(3, 2, vec![0.0; 5], vec![None; 3]).is_err());
+    }
+
+    #[test]
+    fn mask_hand_forgets_the_hand_and_forearm_only() {
+        // A straight hand along +y at 0.5 m: wrist at y = 0, fingertips at y = 0.2.
+        let joints: [Point3<f64>; NUM_JOINTS] = std::array::from_fn(|j| Point3::new(0.0, 0.01 * j as f64, 0.5));
+        let hand = HandPose::from_points(rpx_core::hand::Handedness::Right, &joints);
+        let points = vec![
+            Some(Point3::new(0.01, 0.1, 0.5)),  // on the fingers
+            Some(Point3::new(0.0, -0.2, 0.52)), // on the forearm, behind the wrist
+            Some(Point3::new(0.0, 0.35, 0.5)),  // 15 cm past the fingertips
+            Some(Point3::new(0.2, 0.0, 0.5)),   // beside the wrist
+            None,
+        ];
+        let mut set = PatchSet::from_rows(5, 1, vec![1.0; 5], points).unwrap();
+        assert_eq!(set.mask_hand(&hand), 2);
+        assert_eq!(set.points.iter().map(|p| p.is_some()).collect::<Vec<_>>(), vec![false, false, true, true, false]);
     }
 
     #[test]

@@ -336,6 +336,10 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
         } else {
             return Err(cerr(format!("{} timestamps for {} hand poses", traj.timestamps_ns.len(), hands.len())));
         };
+        // The person's hand is in the first frame too; keypoints belong on the scene.
+        if let (Some(set), Some(first)) = (sets.last_mut(), hands.first()) {
+            set.mask_hand(first);
+        }
         demos.push(Demonstration { label, keypoints: Vec::new(), hands, times_s });
     }
     // Focus: the reference demonstration's hand (every joint of every frame).
