@@ -24,7 +24,7 @@
 use crate::gripper::STROKE_M;
 use crate::plan::{JointPath, TimedTrajectory, TimingLimits};
 use crate::sawyer::{Joints, Sawyer, ARM_JOINTS, DOF};
-use nalgebra::Point3;
+use nalgebra::{Point3, Vector3};
 use rpx_core::geometry::Plane;
 
 /// The limits a plan must respect (base frame of the robot).
@@ -83,10 +83,20 @@ pub enum SafetyViolation {
     Acceleration { segment: usize, time: f64, joint: &'static str, value: f64, limit: f64 },
 }
 
-/// The points checked against the table at configuration `q`, with names.
-fn table_points(robot: &Sawyer, q: &Joints) -> Vec<(String, Point3<f64>)> {
+/// The points checked against the table (upward unit normal `up`) at configuration `q`, with
+/// names: the wrist joints, the grip site and fingertips, and the lowest point of every arm
+/// link's collision primitive from the URDF (link 5's sphere reaches 16 cm from the right_j5
+/// frame; its origin alone let the link touch the table).
+fn table_points(robot: &Sawyer, q: &Joints, up: &Vector3<f64>) -> Vec<(String, Point3<f64>)> {
     let frames = robot.frames(q);
-    let mut out = Vec::new();
+    let mut out: Vec<(String, Point3<f64>)> = robot
+        .collision_poses(q)
+        .into_iter()
+        .map(|(c, pose)| {
+            let down = pose.rotation.inverse() * -up;
+            (format!("{} collision {}", c.link, c.shape.name()), Point3::from(pose.translation.vector) - up * c.shape.reach(&down))
+        })
+        .collect();
     for (name, pose) in &frames {
         match name.as_str() {
             "right_j4" | "right_j5" | "right_j6" | "right_hand" => out.push((name.clone(), Point3::from(pose.translation.vector))),
@@ -115,7 +125,7 @@ pub fn check_configuration(robot: &Sawyer, waypoint: usize, q: &Joints, limits: 
     if !inside {
         return Err(SafetyViolation::Workspace { waypoint, position: [site.x, site.y, site.z], min: limits.workspace_min, max: limits.workspace_max });
     }
-    for (point, p) in table_points(robot, q) {
+    for (point, p) in table_points(robot, q, &limits.table.normal.into_inner()) {
         let height = limits.table.signed_distance(&p);
         if height < limits.table_margin {
             return Err(SafetyViolation::Table { waypoint, point, height, margin: limits.table_margin });
@@ -355,6 +365,36 @@ mod tests {
         let start = Pose::from_parts(nalgebra::Translation3::new(0.6, 0.0, 0.1), down);
         let q = Planner::new(&arm, IkParams::default()).solve(&start, &HOME).unwrap();
         (arm, q, start)
+    }
+
+    /// Link 5's collision sphere reaches 16 cm from the right_j5 frame: a configuration whose
+    /// sphere dips into the table is refused although every joint origin clears it.
+    #[test]
+    fn a_link_touching_the_table_is_rejected_by_its_collision_shape() {
+        use rand::{Rng, SeedableRng};
+        let arm = Sawyer::load_default().unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let up = Vector3::z();
+        let margin = 0.005;
+        let found = (0..20_000).find_map(|_| {
+            let q: Joints = std::array::from_fn(|j| rng.random_range(arm.limits()[j].lower..arm.limits()[j].upper));
+            let points = table_points(&arm, &q, &up);
+            let sphere = points.iter().find(|(n, _)| n == "right_l5 collision sphere")?.1.z;
+            // The table 1 cm above the sphere's lowest point, and everything else 2 cm over it.
+            let table = sphere + 0.01;
+            points.iter().filter(|(n, _)| n != "right_l5 collision sphere").all(|(_, p)| p.z > table + margin + 0.02).then_some((q, table))
+        });
+        let (q, table_z) = found.expect("a configuration where link 5 is the arm's lowest part");
+        let limits = SafetyLimits { table_margin: margin, ..SafetyLimits::sawyer(Plane::horizontal(table_z)) };
+        let j5 = arm.frames(&q).into_iter().find(|(n, _)| n == "right_j5").unwrap().1.translation.z;
+        assert!(j5 > table_z + margin, "right_j5's origin clears the table");
+        match check_configuration(&arm, 3, &q, &limits) {
+            Err(SafetyViolation::Table { waypoint: 3, point, height, .. }) => {
+                assert_eq!(point, "right_l5 collision sphere");
+                assert!((height + 0.01).abs() < 1e-9, "{height}");
+            }
+            other => panic!("expected the link 5 sphere on the table, got {other:?}"),
+        }
     }
 
     #[test]

@@ -49,12 +49,86 @@ pub enum RobotError {
     Dof { path: PathBuf, dof: usize },
 }
 
+/// A collision primitive of the URDF, centred on its own frame (a cylinder's axis is its z).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Shape {
+    Sphere { radius: f64 },
+    Cylinder { radius: f64, length: f64 },
+    Box { size: [f64; 3] },
+}
+
+impl Shape {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Shape::Sphere { .. } => "sphere",
+            Shape::Cylinder { .. } => "cylinder",
+            Shape::Box { .. } => "box",
+        }
+    }
+
+    /// How far the shape reaches from its centre along the unit direction `dir` (in the
+    /// shape's frame): its support function.
+    pub fn reach(&self, dir: &Vector3<f64>) -> f64 {
+        match *self {
+            Shape::Sphere { radius } => radius,
+            Shape::Cylinder { radius, length } => 0.5 * length * dir.z.abs() + radius * (1.0 - dir.z * dir.z).max(0.0).sqrt(),
+            Shape::Box { size } => 0.5 * (size[0] * dir.x.abs() + size[1] * dir.y.abs() + size[2] * dir.z.abs()),
+        }
+    }
+}
+
+/// One arm link's collision primitive: on chain frame `frame` (an index into
+/// [`Sawyer::frames`]) at `origin`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LinkCollision {
+    pub link: String,
+    frame: usize,
+    origin: Pose,
+    pub shape: Shape,
+}
+
 /// The Sawyer arm with the gripper's grip site as tool frame.
 pub struct Sawyer {
     arm: k::SerialChain<f64>,
     limits: Vec<JointLimit>,
     /// right_hand → grip site.
     tool: Pose,
+    collisions: Vec<LinkCollision>,
+}
+
+fn urdf_pose(p: &urdf_rs::Pose) -> Pose {
+    // URDF rpy: fixed-axis roll, pitch, yaw — nalgebra's Euler angle convention.
+    Pose::from_parts(Translation3::new(p.xyz[0], p.xyz[1], p.xyz[2]), UnitQuaternion::from_euler_angles(p.rpy[0], p.rpy[1], p.rpy[2]))
+}
+
+/// The collision primitives of the arm's links (`right_l0` … `right_l6` and the `right_l*_2`
+/// spheres fixed to them) on the chain's frames. `right_hand`'s cylinder is left out: it stands
+/// for Rethink's own gripper, and the 2F-85 that replaces it is checked on its own (its
+/// fingertips and grip site). Meshes and capsules are skipped: the Sawyer URDF has none on the arm.
+fn arm_collisions(robot: &urdf_rs::Robot, frame_names: &[String]) -> Vec<LinkCollision> {
+    let child_of = |link: &str| robot.joints.iter().find(|j| j.child.link == link);
+    let mut out = Vec::new();
+    for link in robot.links.iter().filter(|l| l.name.starts_with("right_l")) {
+        let Some(joint) = child_of(&link.name) else { continue };
+        // The link's frame: its joint's chain frame, or a fixed joint off a chain link.
+        let on_chain = frame_names.iter().position(|n| *n == joint.name).map(|f| (f, Pose::identity()));
+        let off_chain = || {
+            let parent = child_of(&joint.parent.link)?;
+            let f = frame_names.iter().position(|n| *n == parent.name)?;
+            (joint.joint_type == urdf_rs::JointType::Fixed).then(|| (f, urdf_pose(&joint.origin)))
+        };
+        let Some((frame, link_frame)) = on_chain.or_else(off_chain) else { continue };
+        for c in &link.collision {
+            let shape = match &c.geometry {
+                urdf_rs::Geometry::Sphere { radius } => Shape::Sphere { radius: *radius },
+                urdf_rs::Geometry::Cylinder { radius, length } => Shape::Cylinder { radius: *radius, length: *length },
+                urdf_rs::Geometry::Box { size } => Shape::Box { size: **size },
+                _ => continue,
+            };
+            out.push(LinkCollision { link: link.name.clone(), frame, origin: link_frame * urdf_pose(&c.origin), shape });
+        }
+    }
+    out
 }
 
 impl std::fmt::Debug for Sawyer {
@@ -116,7 +190,20 @@ impl Sawyer {
             Translation3::new(0.0, 0.0, GRIP_SITE_OFFSET_M),
             UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2),
         );
-        Ok(Self { arm, limits, tool })
+        let frame_names: Vec<String> = arm.iter().map(|n| n.joint().name.clone()).collect();
+        let collisions = arm_collisions(&robot, &frame_names);
+        Ok(Self { arm, limits, tool, collisions })
+    }
+
+    /// The arm links' collision primitives.
+    pub fn collisions(&self) -> &[LinkCollision] {
+        &self.collisions
+    }
+
+    /// Each arm link collision primitive's pose in the base frame at `q`, with the primitive.
+    pub fn collision_poses(&self, q: &Joints) -> Vec<(&LinkCollision, Pose)> {
+        let frames = self.frames(q);
+        self.collisions.iter().filter_map(|c| frames.get(c.frame).map(|(_, f)| (c, f * c.origin))).collect()
     }
 
     /// Joint limits in chain order.
@@ -252,5 +339,41 @@ mod tests {
         std::fs::write(&p, "not xml").unwrap();
         assert!(Sawyer::load(&p).unwrap_err().to_string().contains("cannot read URDF"));
         std::fs::remove_dir_all(&dir).ok();
+    }
+}
+
+#[cfg(test)]
+mod collision_tests {
+    use super::*;
+
+    #[test]
+    fn the_arm_links_collision_shapes_come_from_the_urdf() {
+        let arm = Sawyer::load_default().unwrap();
+        let links: Vec<&str> = arm.collisions().iter().map(|c| c.link.as_str()).collect();
+        for l in ["right_l0", "right_l1", "right_l2", "right_l3", "right_l4", "right_l5", "right_l6", "right_l1_2", "right_l2_2", "right_l4_2"] {
+            assert!(links.contains(&l), "{l} missing from {links:?}");
+        }
+        assert!(!links.contains(&"right_hand"), "right_hand's cylinder stands for Rethink's gripper");
+        let l5 = arm.collisions().iter().find(|c| c.link == "right_l5").unwrap();
+        assert_eq!(l5.shape, Shape::Sphere { radius: 0.06 });
+        // At any configuration the sphere is 10 cm along right_l5's z from the right_j5 frame.
+        let q = [0.3, -0.5, 0.2, 1.2, -0.4, 0.9, 0.1];
+        let j5 = arm.frames(&q).into_iter().find(|(n, _)| n == "right_j5").unwrap().1;
+        let (_, pose) = arm.collision_poses(&q).into_iter().find(|(c, _)| c.link == "right_l5").unwrap();
+        assert!((pose.translation.vector - (j5 * nalgebra::Point3::new(0.0, 0.0, 0.1)).coords).norm() < 1e-9);
+    }
+
+    #[test]
+    fn reach_is_the_support_of_each_shape() {
+        let diag = Vector3::new(1.0, 1.0, 1.0).normalize();
+        assert_eq!(Shape::Sphere { radius: 0.06 }.reach(&diag), 0.06);
+        let cyl = Shape::Cylinder { radius: 0.05, length: 0.3 };
+        assert!((cyl.reach(&Vector3::z()) - 0.15).abs() < 1e-12);
+        assert!((cyl.reach(&-Vector3::x()) - 0.05).abs() < 1e-12);
+        // Along a diagonal: the rim point (r·x̂ + L/2·ẑ) projected.
+        let d = Vector3::new(1.0, 0.0, 1.0).normalize();
+        assert!((cyl.reach(&d) - (0.15 + 0.05) / 2f64.sqrt()).abs() < 1e-12);
+        let b = Shape::Box { size: [0.2, 0.4, 0.6] };
+        assert!((b.reach(&diag) - (0.1 + 0.2 + 0.3) / 3f64.sqrt()).abs() < 1e-12);
     }
 }
