@@ -27,7 +27,8 @@
 //! Then all carried trajectories are **resampled** to a common length (the median) in normalised
 //! time, demonstrations with a residual above `max_rms` or further than `max_disagreement` from
 //! the per-frame median of the others are **rejected** (of two that disagree, the better fit is
-//! kept), and the rest are **averaged**, weighted by 1 / (rms² + σ²).
+//! kept), and the rest are **averaged**, weighted by support / (rms² + σ²) (support: the total
+//! weight of the fit's inlier keypoints).
 //!
 //! ```
 //! use nalgebra::{Point3, Vector3};
@@ -166,7 +167,7 @@ fn combine(demos: &[Demonstration], live: &LivePoints, params: &GeometricParams,
         // Of two, the median is their midpoint: keep the better fit.
         let drop = if keep.len() == 2 {
             let (a, b) = (keep[0], keep[1]);
-            if fits[a].rms_m > fits[b].rms_m { a } else { b }
+            if confidence(&fits[a], params) < confidence(&fits[b], params) { a } else { b }
         } else {
             worst
         };
@@ -174,13 +175,13 @@ fn combine(demos: &[Demonstration], live: &LivePoints, params: &GeometricParams,
         keep.retain(|&c| c != drop);
     }
 
-    let sigma2 = params.weight_sigma * params.weight_sigma;
     for &c in &keep {
-        fits[c].weight = 1.0 / (fits[c].rms_m * fits[c].rms_m + sigma2);
+        fits[c].weight = confidence(&fits[c], params);
     }
     let total: f64 = keep.iter().map(|&c| fits[c].weight).sum();
     for &c in &keep {
-        fits[c].weight /= total;
+        // No support anywhere (every inlier's relevance underflowed): weigh them alike.
+        fits[c].weight = if total > 0.0 { fits[c].weight / total } else { 1.0 / keep.len() as f64 };
     }
     let first = &demos[keep[0]].hands[0];
     let mut hands = Vec::with_capacity(len);
@@ -209,6 +210,13 @@ fn combine(demos: &[Demonstration], live: &LivePoints, params: &GeometricParams,
         }
     }
     Ok(Imitation { hands, times_s, fits })
+}
+
+/// A fit's combination weight before normalising: its support over (rms² + σ²), the
+/// inverse-variance weight of a mean of `support` agreeing matches. By the residual alone a
+/// one-match consensus (no residual) outweighed a three-match fit with a centimetre of it.
+fn confidence(fit: &DemoFit, params: &GeometricParams) -> f64 {
+    fit.support / (fit.rms_m * fit.rms_m + params.weight_sigma * params.weight_sigma)
 }
 
 fn validate(d: &Demonstration) -> Result<(), ImitateError> {
@@ -244,6 +252,7 @@ fn fit_demo(d: &Demonstration, live: &LivePoints, params: &GeometricParams) -> D
         return fit;
     };
     fit.inliers = inliers.len();
+    fit.support = inliers.iter().map(|&i| pairs[i].2).sum();
     let src: Vec<_> = inliers.iter().map(|&i| pairs[i].0).collect();
     let dst: Vec<_> = inliers.iter().map(|&i| pairs[i].1).collect();
     let w: Vec<f64> = inliers.iter().map(|&i| pairs[i].2).collect();
@@ -340,6 +349,7 @@ pub fn table_aligned_fit(d: &Demonstration, demo_table: &Plane, live_table: &Pla
     }
     let wsum: f64 = inl.iter().map(|&k| pairs[k].2).sum::<f64>().max(f64::MIN_POSITIVE);
     fit.inliers = inl.len();
+    fit.support = inl.iter().map(|&k| pairs[k].2).sum();
     fit.rms_m = (inl.iter().map(|&k| (shifts[k] - t).norm_squared() * pairs[k].2).sum::<f64>() / wsum).sqrt();
     fit.transform = Some(Pose::from_parts(Translation3::from(lift + t), rotation));
     fit
@@ -493,6 +503,17 @@ mod tests {
             hands: truth.iter().map(|h| h.transformed(&inv)).collect(),
             times_s: (0..truth.len()).map(|i| i as f64 * 0.1).collect(),
         }
+    }
+
+    #[test]
+    fn one_agreeing_match_does_not_outweigh_three() {
+        let params = GeometricParams::default();
+        let fit = |inliers: usize, support: f64, rms_m: f64| DemoFit { inliers, support, rms_m, ..DemoFit::unfitted("d", true) };
+        // A one-point consensus has no residual; three matches agreeing to a centimetre are
+        // still the better evidence, and more matches at the same residual are better still.
+        assert!(confidence(&fit(3, 2.7, 0.01), &params) > confidence(&fit(1, 0.9, 0.0), &params));
+        assert!(confidence(&fit(6, 5.4, 0.01), &params) > confidence(&fit(3, 2.7, 0.01), &params));
+        assert_eq!(confidence(&fit(0, 0.0, 0.0), &params), 0.0);
     }
 
     fn coord() -> impl Strategy<Value = f64> {

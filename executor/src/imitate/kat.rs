@@ -495,6 +495,7 @@ pub fn imitate(demos: &[Demonstration], live: &LivePoints, params: &KatParams, l
                             used: if why.is_none() { prompt.keypoints.len() } else { 0 },
                             inliers: 0,
                             rms_m: 0.0,
+                            support: 0.0,
                             rotation_from_scene: false,
                             disagreement_m: 0.0,
                             weight: if why.is_none() { share } else { 0.0 },

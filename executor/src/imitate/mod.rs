@@ -82,6 +82,9 @@ pub struct DemoFit {
     pub inliers: usize,
     /// RMS residual of the fit over its inliers, metres.
     pub rms_m: f64,
+    /// Total weight (relevance × live match quality) of the fit's inliers: how much evidence
+    /// agrees with it. A one-point consensus has no residual, and no more than one match's support.
+    pub support: f64,
     /// Whether the rotation came from all keypoints because the task keypoints were too close
     /// together to fix it.
     pub rotation_from_scene: bool,
@@ -95,7 +98,7 @@ pub struct DemoFit {
 impl DemoFit {
     /// A demonstration not fitted (yet): no transform, infinite residual, no weight.
     pub fn unfitted(label: &str, rotation_from_scene: bool) -> Self {
-        Self { label: label.to_string(), transform: None, pairs: 0, used: 0, inliers: 0, rms_m: f64::INFINITY, rotation_from_scene, disagreement_m: 0.0, weight: 0.0, rejected: None }
+        Self { label: label.to_string(), transform: None, pairs: 0, used: 0, inliers: 0, rms_m: f64::INFINITY, support: 0.0, rotation_from_scene, disagreement_m: 0.0, weight: 0.0, rejected: None }
     }
 }
 
