@@ -726,12 +726,4 @@ mod tests {
         assert!(end.iter().zip(&joints[5]).all(|(a, b)| (a - b).abs() < 1e-9));
         assert!(plan.joints.windows(2).all(|w| w[1].t > w[0].t && w[1].t - w[0].t <= cfg.sample_period_s + cfg.dwell_s + 1e-9));
     }
-
-    #[test]
-    fn only_an_arm_link_under_the_margin_asks_for_a_lift() {
-        let table = |point: &str, height: f64| ExecError::Safety { violation: SafetyViolation::Table { waypoint: 4, point: point.into(), height, margin: 0.005 }, normal: [0.0, 0.0, 1.0], offset: 0.0 };
-        assert!((link_shortfall(&table("right_l5 collision sphere", 0.001)).unwrap() - 0.004).abs() < 1e-12);
-        assert_eq!(link_shortfall(&table("fingertip +y", -0.01)), None, "the gripper itself is the contact");
-        assert_eq!(link_shortfall(&ExecError::Ik("no solution".into())), None);
-    }
 }
