@@ -20,10 +20,7 @@
 //! rises `approach_height` straight up from the start, crosses to a pre-approach pose `approach_height` above the first pose in a straight line of
 //! the grip site (a joint-space move only where that line has no continuous IK solution), then
 //! follows a straight line down and the trajectory, trying the first pose's IK branches
-//! nearest-first ([`Planner::solve_trajectory`]). Where that plan fails IK or safety, the other
-//! half turn is planned; where an arm link's collision shape is what comes too close to the
-//! table, the whole path is raised by twice the shortfall and planned again (`max_link_lift`,
-//! not for wiping).
+//! nearest-first ([`Planner::solve_trajectory`]).
 //!
 //! Gripper open/close: a person's grip width is not the 2F-85's command (the object stops the
 //! fingers), so for grasps the mapped opening is split at the midpoint of its range over the
@@ -124,11 +121,6 @@ pub struct Config {
     pub wipe_scrub_wavelength: f64,
     /// Height of the rise from the start and of the pre-approach pose above the first pose, m.
     pub approach_height: f64,
-    /// Where an arm link (not the gripper) comes closer to the table than the margin, the whole
-    /// path is raised by the shortfall and planned again, by at most this much in all, m (0: never).
-    /// The person's hand sits lower than the Sawyer's wrist can; the task's contact point moves
-    /// up the object by as much. Not for wiping, whose contact is the table.
-    pub max_link_lift: f64,
 }
 
 impl Default for Config {
@@ -160,7 +152,6 @@ impl Default for Config {
             wipe_scrub_amplitude: 0.02,
             wipe_scrub_wavelength: 0.04,
             approach_height: 0.20,
-            max_link_lift: 0.03,
         }
     }
 }
@@ -523,41 +514,11 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
         let joints = check_path(robot, &path, &cfg.start, &limits).map_err(unsafe_)?;
         Ok((in_base, joints, all_closed, margin))
     };
-    // Either half turn, each raised (see `Config::max_link_lift`) while an arm link is what
-    // touches the table, by at most `max_link_lift` in all.
-    let (mut lifted, mut lifts) = (0.0, 0);
-    let mut first_error = None;
-    let planned = loop {
-        let up = table.normal.into_inner() * lifted;
-        let raise = |poses: &[GripperPose]| -> Vec<GripperPose> {
-            poses.iter().map(|g| GripperPose { pose: Pose::from_parts((g.pose.translation.vector + up).into(), g.pose.rotation), opening: g.opening }).collect()
-        };
-        let nearer_error = match plan_poses(raise(&nearer), turned, &mut timer) {
-            Ok(planned) => break Ok(planned),
-            Err(e @ (ExecError::Ik(_) | ExecError::Safety { .. })) => e,
-            Err(e) => break Err(e),
-        };
-        let other_error = match plan_poses(raise(&other), !turned, &mut timer) {
-            Ok(planned) => break Ok(planned),
-            Err(e @ (ExecError::Ik(_) | ExecError::Safety { .. })) => e,
-            Err(e) => break Err(e),
-        };
-        // The smaller of the two half turns' shortfalls, where either has one.
-        let shortfall = [link_shortfall(&nearer_error), link_shortfall(&other_error)].into_iter().flatten().reduce(f64::min);
-        // The error reported is the nearer half turn's before any lift, as without one.
-        let reported = first_error.get_or_insert(nearer_error);
-        // Raising the gripper raises a link by less (the arm's posture changes with it): twice
-        // the shortfall, and at most three tries in all.
-        lifts += 1;
-        match shortfall {
-            Some(d) if !wipe && lifts < 3 && lifted + 2.0 * d + 0.003 <= cfg.max_link_lift => lifted += 2.0 * d + 0.003,
-            _ => break Err(std::mem::replace(reported, ExecError::Ik(String::new()))),
-        }
+    let (in_base, joints, all_closed, margin) = match plan_poses(nearer, turned, &mut timer) {
+        Ok(planned) => planned,
+        Err(first @ (ExecError::Ik(_) | ExecError::Safety { .. })) => plan_poses(other, !turned, &mut timer).map_err(|_| first)?,
+        Err(e) => return Err(e),
     };
-    let (in_base, joints, all_closed, margin) = planned?;
-    if lifted > 0.0 {
-        timer.done("lift", format!("path raised {lifted:.3} m so the arm's links clear the table"));
-    }
     let timing = TimingLimits::from_robot(robot, cfg.velocity_scale, cfg.acceleration);
     let mut plan = timed_plan(command, interaction, &joints, &all_closed, &timing, cfg)?;
     // The spline through waypoints next to a joint limit can overshoot it by a milliradian or
@@ -583,15 +544,6 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
         steps: timer.steps,
         retrieval,
     })
-}
-
-/// How far an arm link (not the gripper) is under the table margin, where that is why `error`
-/// refused the plan.
-fn link_shortfall(error: &ExecError) -> Option<f64> {
-    match error {
-        ExecError::Safety { violation: SafetyViolation::Table { point, height, margin, .. }, .. } if point.starts_with("right_") => Some(margin - height).filter(|d| *d > 0.0),
-        _ => None,
-    }
 }
 
 /// Gripper command per pose: 1 closed, 0 open (see the module docs).
