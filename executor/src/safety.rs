@@ -1,13 +1,14 @@
 //! Safety checks before any motion. A plan passes only if every waypoint has an IK solution,
 //! every joint is inside its URDF limits, the grip site is inside the workspace box, the gripper
-//! and wrist stay `table_margin` above the table plane, no joint jumps more than
+//! and arm links stay `table_margin` above the table plane, no joint jumps more than
 //! `max_joint_step` between waypoints, and the timed trajectory keeps every joint within its
 //! speed and acceleration limits. The first violation is returned as an error naming the
 //! waypoint (or time) and the limit; nothing may move after an error.
 //!
-//! The table check tests points, not link volumes: the grip site, the two fingertips at the
-//! gripper's widest opening, the flange and the wrist joints (j4–j6). `table_margin` must cover
-//! the link and finger radii.
+//! The table check tests the arm links' volumes and the gripper's points: the lowest point of
+//! every arm link's URDF collision primitive (spheres and cylinders, [`Sawyer::collisions`]; the
+//! same shapes as rpx-sim's Sawyer), the flange and wrist joints (j4–j6), the grip site and the
+//! two fingertips at the gripper's widest opening. `table_margin` must cover the fingers' radii.
 //!
 //! ```
 //! use rpx_core::geometry::Plane;

@@ -102,7 +102,7 @@ fn urdf_pose(p: &urdf_rs::Pose) -> Pose {
 }
 
 /// The collision primitives of the arm's links (`right_l0` … `right_l6` and the `right_l*_2`
-/// spheres fixed to them) on the chain's frames. `right_hand`'s cylinder is left out: it stands
+/// shapes fixed to them) on the chain's frames. `right_hand`'s cylinder is left out: it stands
 /// for Rethink's own gripper, and the 2F-85 that replaces it is checked on its own (its
 /// fingertips and grip site). Meshes and capsules are skipped: the Sawyer URDF has none on the arm.
 fn arm_collisions(robot: &urdf_rs::Robot, frame_names: &[String]) -> Vec<LinkCollision> {
