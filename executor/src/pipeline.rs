@@ -17,8 +17,9 @@
 //! ([`crate::safety::fit_to_table`]: a shift of at most `max_table_shift`; for contact motions
 //! also [`crate::safety::clamp_to_table`] per pose, and wiping strokes pressed onto it,
 //! [`crate::safety::press_onto_table`], then scrubbed across, [`crate::safety::scrub`]). IK
-//! rises `approach_height` straight up from the start, crosses to a pre-approach pose `approach_height` above the first pose in a straight line of
-//! the grip site (a joint-space move only where that line has no continuous IK solution), then
+//! rises `approach_height` straight up from the start, crosses to a pre-approach pose
+//! `approach_height` above the first pose in a straight line of the grip site (a joint-space
+//! move only where that line has no continuous IK solution), then
 //! follows a straight line down and the trajectory, trying the first pose's IK branches
 //! nearest-first ([`Planner::solve_trajectory`]).
 //!

@@ -91,7 +91,7 @@ pub enum SafetyViolation {
 fn table_points(robot: &Sawyer, q: &Joints, up: &Vector3<f64>) -> Vec<(String, Point3<f64>)> {
     let frames = robot.frames(q);
     let mut out: Vec<(String, Point3<f64>)> = robot
-        .collision_poses(q)
+        .collision_poses(&frames)
         .into_iter()
         .map(|(c, pose)| {
             let down = pose.rotation.inverse() * -up;

@@ -200,9 +200,10 @@ impl Sawyer {
         &self.collisions
     }
 
-    /// Each arm link collision primitive's pose in the base frame at `q`, with the primitive.
-    pub fn collision_poses(&self, q: &Joints) -> Vec<(&LinkCollision, Pose)> {
-        let frames = self.frames(q);
+    /// Each arm link collision primitive's pose in the base frame, with the primitive, from the
+    /// chain's `frames` at a configuration ([`Sawyer::frames`]; taken, not recomputed, so a
+    /// caller that also needs the frames runs the forward kinematics once).
+    pub fn collision_poses(&self, frames: &[(String, Pose)]) -> Vec<(&LinkCollision, Pose)> {
         self.collisions.iter().filter_map(|c| frames.get(c.frame).map(|(_, f)| (c, f * c.origin))).collect()
     }
 
@@ -359,7 +360,7 @@ mod collision_tests {
         // At any configuration the sphere is 10 cm along right_l5's z from the right_j5 frame.
         let q = [0.3, -0.5, 0.2, 1.2, -0.4, 0.9, 0.1];
         let j5 = arm.frames(&q).into_iter().find(|(n, _)| n == "right_j5").unwrap().1;
-        let (_, pose) = arm.collision_poses(&q).into_iter().find(|(c, _)| c.link == "right_l5").unwrap();
+        let (_, pose) = arm.collision_poses(&arm.frames(&q)).into_iter().find(|(c, _)| c.link == "right_l5").unwrap();
         assert!((pose.translation.vector - (j5 * nalgebra::Point3::new(0.0, 0.0, 0.1)).coords).norm() < 1e-9);
     }
 

@@ -252,11 +252,11 @@ fn fit_demo(d: &Demonstration, live: &LivePoints, params: &GeometricParams) -> D
         return fit;
     };
     fit.inliers = inliers.len();
-    fit.support = inliers.iter().map(|&i| pairs[i].2).sum();
     let src: Vec<_> = inliers.iter().map(|&i| pairs[i].0).collect();
     let dst: Vec<_> = inliers.iter().map(|&i| pairs[i].1).collect();
     let w: Vec<f64> = inliers.iter().map(|&i| pairs[i].2).collect();
     let wsum: f64 = w.iter().sum();
+    fit.support = wsum;
     let cs = src.iter().zip(&w).fold(Vector3::zeros(), |a, (p, w)| a + p.coords * *w) / wsum;
     let cd = dst.iter().zip(&w).fold(Vector3::zeros(), |a, (p, w)| a + p.coords * *w) / wsum;
     let spread = (src.iter().zip(&w).map(|(p, w)| (p.coords - cs).norm_squared() * w).sum::<f64>() / wsum).sqrt();
@@ -347,9 +347,9 @@ pub fn table_aligned_fit(d: &Demonstration, demo_table: &Plane, live_table: &Pla
         }
         inl = next;
     }
-    let wsum: f64 = inl.iter().map(|&k| pairs[k].2).sum::<f64>().max(f64::MIN_POSITIVE);
     fit.inliers = inl.len();
     fit.support = inl.iter().map(|&k| pairs[k].2).sum();
+    let wsum = fit.support.max(f64::MIN_POSITIVE);
     fit.rms_m = (inl.iter().map(|&k| (shifts[k] - t).norm_squared() * pairs[k].2).sum::<f64>() / wsum).sqrt();
     fit.transform = Some(Pose::from_parts(Translation3::from(lift + t), rotation));
     fit
