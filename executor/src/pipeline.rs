@@ -288,10 +288,30 @@ pub fn dino_config_of(set: &PatchSet) -> Option<DinoConfig> {
     Some(c)
 }
 
-/// Plan `command` against the live observation; `on_step` sees each step as it finishes.
-pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: &str, cfg: &Config, on_step: &mut dyn FnMut(&Step)) -> Result<Planned, ExecError> {
-    let mut timer = Timer { steps: Vec::new(), on_step, t: Instant::now() };
+/// What the steps up to imitation found: the retrieved clips, their keypoints and live
+/// matches, the demonstrations, the imitated hand trajectory J_live (live camera frame) with each
+/// demonstration's fit, and the live table (base frame).
+#[derive(Debug, Clone)]
+pub struct Imitated {
+    pub retrieval: Retrieval,
+    pub keypoints: crate::keypoints::CommonKeypoints,
+    pub live_keypoints: Vec<LiveKeypoint>,
+    pub demos: Vec<Demonstration>,
+    pub imitation: crate::imitate::Imitation,
+    pub table: Plane,
+    pub steps: Vec<Step>,
+}
 
+/// The live steps up to imitation (describe, retrieve, keypoints, imitate), without the gripper
+/// mapping, IK and safety of [`plan_command`]: what an evaluation of the alignment needs.
+pub fn imitate_command(index: &Index, models: &Models, obs: &Observation, command: &str, cfg: &Config, on_step: &mut dyn FnMut(&Step)) -> Result<Imitated, ExecError> {
+    let mut timer = Timer { steps: Vec::new(), on_step, t: Instant::now() };
+    let mut done = imitate_steps(index, models, obs, command, cfg, &mut timer)?;
+    done.steps = timer.steps;
+    Ok(done)
+}
+
+fn imitate_steps(index: &Index, models: &Models, obs: &Observation, command: &str, cfg: &Config, timer: &mut Timer) -> Result<Imitated, ExecError> {
     // 0. The live frame's DINO descriptors, computed as the index's were (its input size and
     // layer), first: retrieval ranks clips by how well they match what is in view.
     let probe = index.clips().iter().find(|c| c.descriptors.is_some()).ok_or(crate::retrieve::RetrieveError::NoDemonstrations)?;
@@ -397,6 +417,13 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
     let rejected: Vec<String> = imitation.fits.iter().filter_map(|f| f.rejected.as_ref().map(|r| format!("{}: {r}", f.label))).collect();
     let rejected = if rejected.is_empty() { String::new() } else { format!("; rejected {}", rejected.join("; ")) };
     timer.done("imitate", format!("{used} of {} demonstrations combined, {} hand poses{rejected}{llm_note}", imitation.fits.len(), imitation.hands.len()));
+    Ok(Imitated { retrieval, keypoints: common, live_keypoints: live, demos, imitation, table, steps: Vec::new() })
+}
+
+/// Plan `command` against the live observation; `on_step` sees each step as it finishes.
+pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: &str, cfg: &Config, on_step: &mut dyn FnMut(&Step)) -> Result<Planned, ExecError> {
+    let mut timer = Timer { steps: Vec::new(), on_step, t: Instant::now() };
+    let Imitated { retrieval, keypoints: common, live_keypoints: live, demos, imitation, table, .. } = imitate_steps(index, models, obs, command, cfg, &mut timer)?;
 
     // 4. Gripper poses in the base frame.
     let interaction = match (cfg.interaction, &retrieval.primitive) {
