@@ -17,12 +17,11 @@
 //!
 //! **On the table** ([`imitate_on_tables`], what `rpx-exec` uses): where the table is found
 //! under both the clip's first frame and the live frame, step 2 is replaced by a fit that needs
-//! one right match instead of three — rotation and height from the two tables and the cameras'
-//! headings, in-plane translation from a weighted one-point consensus ([`table_aligned_fit`]).
-//! Its limits: the yaw assumes the person faced the table as the robot does (an object
-//! demonstrated from its side is carried turned by that angle), and a trajectory the compiler
-//! recovered badly (camera drift in stabilisation sinks the hand through the table as the clip
-//! goes on) is carried as badly.
+//! one right match instead of three — tilt and height from the two tables, the yaw about the
+//! table normal searched within ± `yaw_search` of the cameras' headings, in-plane translation
+//! from a weighted one-point consensus ([`table_aligned_fit`]) over the keypoints.
+//! Its limit: a trajectory the compiler recovered badly (camera drift in stabilisation sinks the
+//! hand through the table as the clip goes on) is carried as badly.
 //!
 //! Then all carried trajectories are **resampled** to a common length (the median) in normalised
 //! time, demonstrations with a residual above `max_rms` or further than `max_disagreement` from
@@ -74,11 +73,18 @@ pub struct GeometricParams {
     pub seed: u64,
     /// Inlier distance of the in-plane one-point consensus of [`table_aligned_fit`], metres.
     pub table_inlier_threshold: f64,
+    /// [`table_aligned_fit`] searches the yaw about the table normal within ± this of the
+    /// cameras' headings (rad; 0: the headings alone), in steps of `yaw_step`. A person faces
+    /// what they work on from beside it, the robot's camera faces its table: with the headings
+    /// alone the fits' rotations were 21° off (median of rpx-eval's live alignment, `quick
+    /// --seed 1`, 10 scene seeds per task), and the object is turned in the live scene too.
+    pub yaw_search: f64,
+    pub yaw_step: f64,
 }
 
 impl Default for GeometricParams {
     fn default() -> Self {
-        Self { relevance_sigma: 0.05, inlier_threshold: 0.03, min_spread: 0.04, max_rms: 0.03, max_disagreement: 0.10, weight_sigma: 0.01, seed: 0, table_inlier_threshold: 0.03 }
+        Self { relevance_sigma: 0.05, inlier_threshold: 0.03, min_spread: 0.04, max_rms: 0.03, max_disagreement: 0.10, weight_sigma: 0.01, seed: 0, table_inlier_threshold: 0.03, yaw_search: 0.6, yaw_step: 2f64.to_radians() }
     }
 }
 
@@ -107,10 +113,11 @@ pub struct Tables {
 /// (measured on `rpx-eval quick` recordings: no three of 16 keypoints agreed within 3 cm).
 /// The table fixes three of the six degrees of freedom without any match (its normal: two
 /// rotations; its height), the cameras' headings (optical axis projected on the table: the
-/// person and the robot both face the table) fix the yaw, and only the in-plane translation is
-/// left to the keypoints: one match fixes it, so a weighted one-point consensus over the
-/// relevant keypoints (those near the demonstrated fingertips) finds the object from the few
-/// matches that are right.
+/// person and the robot both face the table) give the yaw up to how the object is turned, and
+/// the in-plane translation is left to the matches: one fixes it, so per yaw of a search around
+/// the headings' a weighted one-point consensus over the relevant matches (those near the
+/// demonstrated fingertips) finds the object from the few that are right, and the yaw whose
+/// consensus carries the most weight wins.
 pub fn imitate_on_tables(demos: &[Demonstration], live: &LivePoints, tables: &Tables, params: &GeometricParams) -> Result<Imitation, ImitateError> {
     combine(demos, live, params, &|c, d| match tables.demos.get(c).copied().flatten() {
         Some(t) => table_aligned_fit(d, &t, &tables.live, live, params),
@@ -284,9 +291,11 @@ fn fit_demo(d: &Demonstration, live: &LivePoints, params: &GeometricParams) -> D
 
 /// The demonstration → live transform that puts the demonstration's table onto the live one
 /// (normals and heights), turns the demonstration camera's heading (optical axis projected on
-/// its table) onto the live camera's, and shifts along the table by the weighted one-point
-/// consensus (inlier distance `table_inlier_threshold`) of the relevant keypoint pairs' in-plane
-/// displacements, refined as the weighted mean over its inliers (see [`imitate_on_tables`]).
+/// its table) onto the live camera's and then about the table normal by the yaw (within
+/// ± `yaw_search`, steps of `yaw_step`) whose weighted one-point consensus (inlier distance
+/// `table_inlier_threshold`) of the relevant keypoint pairs' in-plane displacements carries the
+/// most weight, and shifts along the table by that consensus,
+/// refined as the weighted mean over its inliers (see [`imitate_on_tables`]).
 pub fn table_aligned_fit(d: &Demonstration, demo_table: &Plane, live_table: &Plane, live: &LivePoints, params: &GeometricParams) -> DemoFit {
     let mut fit = DemoFit::unfitted(&d.label, true);
     let frame = |n: &Vector3<f64>| -> Option<Rotation3<f64>> {
@@ -299,7 +308,7 @@ pub fn table_aligned_fit(d: &Demonstration, demo_table: &Plane, live_table: &Pla
         fit.rejected = Some("a camera looks straight along its table's normal: no heading to align".into());
         return fit;
     };
-    let rotation = UnitQuaternion::from_rotation_matrix(&(fl * fd.inverse()));
+    let heading = UnitQuaternion::from_rotation_matrix(&(fl * fd.inverse()));
     let n = live_table.normal.into_inner();
     let lift = n * (live_table.offset - demo_table.offset);
     let pairs = relevant_pairs(d, live, params);
@@ -309,16 +318,18 @@ pub fn table_aligned_fit(d: &Demonstration, demo_table: &Plane, live_table: &Pla
         fit.rejected = Some("no keypoint valid in both the demonstration and the live frame".into());
         return fit;
     }
-    // In-plane displacement each pair asks for.
-    let shifts: Vec<Vector3<f64>> = pairs
-        .iter()
-        .map(|(a, b, _)| {
-            let v = b.coords - (rotation * a.coords + lift);
-            v - n * n.dot(&v)
-        })
-        .collect();
     let thr = params.table_inlier_threshold;
-    let score = |t: &Vector3<f64>| -> (f64, Vec<usize>) {
+    // In-plane displacement each pair asks for under `rotation`.
+    let shifts_under = |rotation: &UnitQuaternion<f64>| -> Vec<Vector3<f64>> {
+        pairs
+            .iter()
+            .map(|(a, b, _)| {
+                let v = b.coords - (rotation * a.coords + lift);
+                v - n * n.dot(&v)
+            })
+            .collect()
+    };
+    let score = |shifts: &[Vector3<f64>], t: &Vector3<f64>| -> (f64, Vec<usize>) {
         let mut total = 0.0;
         let mut inl = Vec::new();
         for (k, s) in shifts.iter().enumerate() {
@@ -330,7 +341,19 @@ pub fn table_aligned_fit(d: &Demonstration, demo_table: &Plane, live_table: &Pla
         }
         (total, inl)
     };
-    let Some((_, mut inl)) = shifts.iter().map(|t| score(t)).max_by(|a, b| a.0.total_cmp(&b.0)) else {
+    // The heading's yaw, and turns of it about the table normal (nearest the heading first, so
+    // ties keep it): per yaw the weighted one-point consensus of the shifts; the best overall.
+    let steps = if params.yaw_search > 0.0 && params.yaw_step > 0.0 { (params.yaw_search / params.yaw_step).floor() as i64 } else { 0 };
+    let mut best: Option<(f64, UnitQuaternion<f64>, Vec<Vector3<f64>>, Vec<usize>)> = None;
+    for k in (0..=steps).flat_map(|k| if k == 0 { vec![0] } else { vec![k, -k] }) {
+        let rotation = UnitQuaternion::from_axis_angle(&live_table.normal, k as f64 * params.yaw_step) * heading;
+        let shifts = shifts_under(&rotation);
+        let Some((sc, inl)) = shifts.iter().map(|t| score(&shifts, t)).max_by(|a, b| a.0.total_cmp(&b.0)) else { continue };
+        if best.as_ref().is_none_or(|b| sc > b.0 + 1e-9) {
+            best = Some((sc, rotation, shifts, inl));
+        }
+    }
+    let Some((_, rotation, shifts, mut inl)) = best else {
         fit.rejected = Some("no keypoint consensus".into());
         return fit;
     };
@@ -341,7 +364,7 @@ pub fn table_aligned_fit(d: &Demonstration, demo_table: &Plane, live_table: &Pla
             break;
         }
         t = inl.iter().fold(Vector3::zeros(), |a, &k| a + shifts[k] * pairs[k].2) / wsum;
-        let (_, next) = score(&t);
+        let (_, next) = score(&shifts, &t);
         if next.is_empty() || next == inl {
             break;
         }
@@ -594,6 +617,36 @@ mod tests {
         assert!((1..=4).contains(&out.fits[0].used), "{:?}", out.fits[0]);
         let got = out.hands[0].point(HandJoint::Wrist);
         assert!((got - (hands[0].point(HandJoint::Wrist) + moved)).norm() < 1e-5, "{got} {:?}", out.fits[0]);
+    }
+
+    #[test]
+    fn on_the_table_the_yaw_search_turns_the_object_as_the_matches_say() {
+        // A camera looking down 50° onto a table 0.9 m away; the same camera in the
+        // demonstration and live (the headings agree), the object turned 20° about the table
+        // normal and moved 6 cm along the table.
+        let n = nalgebra::Unit::new_normalize(Vector3::new(0.0, -50f64.to_radians().sin(), -50f64.to_radians().cos()));
+        let table = Plane { normal: n, offset: 0.9 };
+        let centre = Point3::from(-n.into_inner() * 0.9);
+        let (u, v) = (Vector3::x(), n.cross(&Vector3::x()));
+        let object: Vec<Point3<f64>> = (0..12).map(|k| centre + u * (0.03 * (k % 4) as f64 - 0.045) + v * (0.03 * (k / 4) as f64 - 0.03)).collect();
+        let truth = Pose::from_parts(Translation3::from(u * 0.06), UnitQuaternion::identity())
+            * Pose::from_parts(Translation3::from(centre.coords), UnitQuaternion::from_axis_angle(&n, 20f64.to_radians()))
+            * Pose::from_parts(Translation3::from(-centre.coords), UnitQuaternion::identity());
+        let hands: Vec<HandPose> = (0..10).map(|t| hand_at(centre + n.into_inner() * 0.05, t as f64 / 10.0)).collect();
+        // Twelve keypoints on the object, two of them matched wrongly.
+        let demo = Demonstration { label: "d".into(), keypoints: object.iter().map(|p| Some(*p)).collect(), hands, times_s: (0..10).map(|t| t as f64).collect() };
+        let mut live: Vec<Point3<f64>> = object.iter().map(|p| truth * p).collect();
+        live[4] += u * 0.2;
+        live[9] -= v * 0.15;
+        let lp = LivePoints { points: live.into_iter().map(Some).collect(), weights: vec![0.8; 12] };
+        let params = GeometricParams { relevance_sigma: 10.0, ..Default::default() };
+        let worst = |fit: &DemoFit| object.iter().map(|p| (fit.transform.unwrap() * p - truth * p).norm()).fold(0.0, f64::max);
+        let searched = table_aligned_fit(&demo, &table, &table, &lp, &params);
+        assert!(worst(&searched) < 0.005, "{searched:?}: {}", worst(&searched));
+        assert_eq!(searched.inliers, 10, "{searched:?}");
+        // The headings alone leave the object turned: its corners 1–2 cm off.
+        let heading = table_aligned_fit(&demo, &table, &table, &lp, &GeometricParams { yaw_search: 0.0, ..params });
+        assert!(worst(&heading) > 0.01, "{heading:?}");
     }
 
     #[test]
