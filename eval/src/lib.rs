@@ -1,7 +1,7 @@
 //! rpx-eval: the evaluation harness. It measures each compiler stage against the ground truth
 //! of a synthetic `rpx-sim record-human` recording — clip segmentation F1, stabilisation ATE/RPE,
 //! hand-joint error, keypoint consistency, caption primitive accuracy, retrieval precision/recall
-//! (direct and indirect commands) — runs the paper's experiments as `rpx-exec --backend sim`
+//! (direct and indirect commands), the executor's live alignment against the true one — runs the paper's experiments as `rpx-exec --backend sim`
 //! episodes (Table 1 per configuration: geometric, KAT, replay baseline, ground-truth oracle;
 //! success against Z; with/without distractors; learning in succession), writes `report.md`,
 //! `results.json` and PNG plots, and checks regression floors.
@@ -12,6 +12,7 @@
 //! let s = frame_f1(&[false, true, true, true], &[false, true, true, false]);
 //! assert!((s.f1 - 0.8).abs() < 1e-12);
 //! ```
+pub mod alignment;
 pub mod consistency;
 pub mod evaluate;
 pub mod experiments;

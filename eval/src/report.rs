@@ -71,6 +71,7 @@ pub fn markdown(r: &Results, command: &str, plots: &[(String, String)]) -> Strin
         }
     }
     s.push_str(&consistency_markdown(r));
+    s.push_str(&alignment_markdown(r));
     s.push_str(&language_markdown(r));
     s.push_str(&execution_markdown(r));
     s.push_str(&speed_markdown(r));
@@ -310,6 +311,42 @@ fn consistency_markdown(r: &Results) -> String {
     for t in &r.keypoint_consistency {
         let st = t.spread.as_ref().and_then(|x| x.cm);
         let _ = writeln!(s, "| {} | {} | {} | {} | {} | {} | {} | {} |", t.task, t.clips.len(), t.k, st.map_or(0, |x| x.n), opt(st.map(|x| x.mean)), opt(st.map(|x| x.median)), opt(st.map(|x| x.max)), t.error.as_deref().unwrap_or("").replace('|', "/"));
+    }
+    s
+}
+
+fn alignment_markdown(r: &Results) -> String {
+    let mut s = String::new();
+    let Some(a) = &r.alignment else { return s };
+    let _ = writeln!(s, "\n## Live alignment (each demonstration's fit into the live camera vs the true one, at its task object)\n");
+    let _ = writeln!(s, "The executor's steps up to imitation (`rpx-exec --imitate geometric -z 10` defaults) on the Table 1 scenes, in-process ({:.0} s). Error: distance between where the fit and the truth put the demonstration's task object in the live camera; combined: the fit weights' mean of the accepted demonstrations against the live object (where the imitated trajectory is centred). Right matches: keypoint pairs whose live match lies within 3 cm of where the true alignment puts the demonstration's keypoint. eval/src/alignment.rs.\n", a.seconds);
+    let _ = writeln!(s, "| index | episodes | right keypoint matches | demos fitted | accepted | fitted within 2 cm | median error, fitted (cm) | median error, accepted (cm) | median rotation (°) | combined within 2 cm | median combined (cm) |\n|---|---|---|---|---|---|---|---|---|---|---|");
+    for m in &a.summaries {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} of {} | {} | {} | {} | {} | {} | {} | {} of {} | {} |",
+            m.index,
+            m.episodes,
+            m.true_matches,
+            m.pairs,
+            m.fitted,
+            m.accepted,
+            m.fitted_within_2cm.map_or("—".into(), |f| format!("{:.0}%", 100.0 * f)),
+            opt(m.median_fitted_cm),
+            opt(m.median_accepted_cm),
+            opt(m.median_rotation_deg),
+            m.combined_within_2cm,
+            m.imitated,
+            opt(m.median_combined_cm)
+        );
+    }
+    let _ = writeln!(s, "\n| index | task | seed | combined (cm) | per demonstration: error cm (right matches/inliers/pairs), * accepted |\n|---|---|---|---|---|");
+    for e in &a.episodes {
+        let per = match &e.error {
+            Some(err) => format!("error: {err}"),
+            None => e.demos.iter().map(|d| format!("{}{} ({}/{}/{})", if d.accepted { "*" } else { "" }, d.error_cm.map_or("—".into(), |c| format!("{c:.1}")), d.true_matches.map_or("—".into(), |n| n.to_string()), d.inliers, d.pairs)).collect::<Vec<_>>().join(", "),
+        };
+        let _ = writeln!(s, "| {} | {} | {} | {} | {} |", e.index, e.task, e.seed, opt(e.combined_cm), per.replace('|', "/"));
     }
     s
 }

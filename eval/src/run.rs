@@ -72,6 +72,10 @@ pub struct RunConfig {
     pub llm_url: Option<String>,
     #[serde(default)]
     pub llm_model: Option<String>,
+    /// Scene seeds (0..n) per executed task of the live-alignment metric (crate::alignment: the
+    /// steps up to imitation in-process, about 2 s each; 0 skips it).
+    #[serde(default)]
+    pub alignment_seeds: usize,
 }
 
 fn default_configs() -> Vec<String> {
@@ -81,7 +85,7 @@ fn default_configs() -> Vec<String> {
 impl RunConfig {
     /// `rpx-eval quick` (CI): 4 tasks × 2 demos at 320×240, 15 fps; Table 1 with 2 scene seeds
     /// per task (geometric, replay, oracle); Z ∈ {1, 5, 10, 20} and learning in succession (one
-    /// new task, 2 demos) with 1 seed per task.
+    /// new task, 2 demos) with 1 seed per task; the live alignment on 5 scene seeds per task.
     pub fn quick(seed: u64) -> Self {
         RunConfig {
             mode: "quick".into(),
@@ -103,11 +107,13 @@ impl RunConfig {
             succession_demos: 2,
             llm_url: None,
             llm_model: None,
+            alignment_seeds: 5,
         }
     }
     /// `rpx-eval full` (`make eval`): all eight tasks × 10 demos at 320×240, 15 fps; Table 1 with
     /// 10 scene seeds per task; the Z ablation with 5; learning in succession adds 3 more demos
-    /// of two tasks (every task is already in the first batch) and re-runs all tasks with 5.
+    /// of two tasks (every task is already in the first batch) and re-runs all tasks with 5; the
+    /// live alignment on 10 scene seeds per task.
     pub fn full(seed: u64) -> Self {
         let all: Vec<String> = ["grasp_can", "grasp_beer", "pick_up_phone", "open_box", "close_microwave", "push_rack", "wipe_marker", "turn_on_light"].map(String::from).to_vec();
         RunConfig {
@@ -121,6 +127,7 @@ impl RunConfig {
             ablation_trials: 5,
             succession_tasks: vec!["grasp_can".into(), "open_box".into()],
             succession_demos: 3,
+            alignment_seeds: 10,
             ..Self::quick(seed)
         }
     }
@@ -266,6 +273,9 @@ pub struct Results {
     /// The ground-truth oracle index.
     #[serde(default)]
     pub oracle: Option<OracleSummary>,
+    /// The executor's demonstration → live fits against the true ones (crate::alignment).
+    #[serde(default)]
+    pub alignment: Option<crate::alignment::Alignment>,
     pub execution: Execution,
     /// Filled by the caller after checking.
     pub floors: Vec<Checked>,
@@ -287,6 +297,7 @@ impl Results {
             keypoint_consistency: vec![],
             hard_language: vec![],
             oracle: None,
+            alignment: None,
             execution: Execution::default(),
             floors: vec![],
         }
@@ -460,6 +471,23 @@ pub fn run(cfg: &RunConfig, work: Option<&Path>) -> Result<Results, RunError> {
     }
     results.timings.oracle_s = t.elapsed().as_secs_f64();
 
+    // 4b. The executor's live alignment against the truth, on the executed tasks' scenes.
+    let tasks = cfg.executed_tasks();
+    if let (true, Some(truth), false) = (index_ok, &truth, cfg.alignment_seeds == 0 || tasks.is_empty()) {
+        let opened: Vec<(&str, Result<rpx_core::index::Index, String>)> = [("index", dir.join("index")), ("oracle", oracle_dir.clone())]
+            .into_iter()
+            .filter(|(n, _)| *n == "index" || results.oracle.is_some())
+            .map(|(n, p)| (n, rpx_core::index::Index::open(&p, Some("synthetic")).map_err(|e| e.to_string())))
+            .collect();
+        let indexes: Vec<(&str, &rpx_core::index::Index)> = opened.iter().filter_map(|(n, i)| i.as_ref().ok().map(|i| (*n, i))).collect();
+        let commands: Vec<(String, String)> = tasks.iter().map(|t| (t.clone(), TaskKind::parse(t).map(|k| k.command().to_string()).unwrap_or_else(|_| t.clone()))).collect();
+        let seeds: Vec<u64> = (0..cfg.alignment_seeds as u64).collect();
+        match crate::alignment::measure(&indexes, truth, &commands, &seeds, (cfg.exec_width, cfg.exec_height)) {
+            Ok(a) => results.alignment = Some(a),
+            Err(e) => results.stage_errors.push(format!("live alignment: {e}")),
+        }
+    }
+
     // 5. Executor episodes in the simulated world.
     let t = Instant::now();
     let tasks = cfg.executed_tasks();
@@ -582,7 +610,7 @@ fn run_aligned(exec: &Path, spec: &ExecSpec, oracle_dir: &Path, dir: &Path, trut
 
 /// The live scene of `task` at `seed` as rpx-exec's sim backend builds it: head camera and task
 /// object in the world frame.
-fn live_scene(task: &str, seed: u64) -> Result<LiveScene, String> {
+pub fn live_scene(task: &str, seed: u64) -> Result<LiveScene, String> {
     let kind = TaskKind::parse(task).map_err(|e| e.to_string())?;
     let inst = TaskInstance::new(kind, seed);
     let world = inst.build_world().map_err(|e| e.to_string())?;

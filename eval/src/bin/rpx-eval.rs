@@ -63,6 +63,10 @@ struct RunArgs {
     /// Table 1 trials: scene seeds 0..N per executed task (0: no execution).
     #[arg(long, alias = "trials")]
     episodes: Option<usize>,
+    /// Live-alignment metric: scene seeds 0..N per executed task (the executor's steps up to
+    /// imitation against the true alignment; 0: skipped).
+    #[arg(long)]
+    alignment_seeds: Option<usize>,
     /// Comma-separated tasks to execute (default: every recorded task).
     #[arg(long, value_delimiter = ',')]
     exec_tasks: Vec<String>,
@@ -123,6 +127,7 @@ fn run_mode(mut cfg: RunConfig, a: RunArgs) -> Result<bool> {
     cfg.height = a.height.unwrap_or(cfg.height);
     cfg.fps = a.fps.unwrap_or(cfg.fps);
     cfg.episodes = a.episodes.unwrap_or(cfg.episodes);
+    cfg.alignment_seeds = a.alignment_seeds.unwrap_or(cfg.alignment_seeds);
     if !a.exec_tasks.is_empty() {
         cfg.exec_tasks = a.exec_tasks.clone();
     } else if !a.tasks.is_empty() {
