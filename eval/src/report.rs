@@ -48,7 +48,11 @@ pub fn markdown(r: &Results, command: &str, plots: &[(String, String)]) -> Strin
     let _ = writeln!(s, "| machine | {} ({} logical CPUs) |", r.machine.cpu, r.machine.logical_cpus);
     let _ = writeln!(s, "| source | {} |", r.machine.source);
     let t = &r.timings;
-    let _ = writeln!(s, "| wall time | record {:.1} s, build {:.1} s, metrics {:.1} s, oracle index {:.1} s, exec {:.1} s, succession {:.1} s, total {:.1} s |\n", t.record_s, t.build_s, t.metrics_s, t.oracle_s, t.exec_s, t.succession_s, t.total_s);
+    let _ = writeln!(
+        s,
+        "| wall time | record {:.1} s, build {:.1} s, metrics {:.1} s, oracle index {:.1} s, live alignment {:.1} s, exec {:.1} s, succession {:.1} s, total {:.1} s |\n",
+        t.record_s, t.build_s, t.metrics_s, t.oracle_s, t.alignment_s, t.exec_s, t.succession_s, t.total_s
+    );
 
     if !r.floors.is_empty() {
         let _ = writeln!(s, "## Floors\n");
@@ -319,7 +323,7 @@ fn alignment_markdown(r: &Results) -> String {
     let mut s = String::new();
     let Some(a) = &r.alignment else { return s };
     let _ = writeln!(s, "\n## Live alignment (each demonstration's fit into the live camera vs the true one, at its task object)\n");
-    let _ = writeln!(s, "The executor's steps up to imitation (`rpx-exec --imitate geometric -z 10` defaults) on the Table 1 scenes, in-process ({:.0} s). Error: distance between where the fit and the truth put the demonstration's task object in the live camera; combined: the fit weights' mean of the accepted demonstrations against the live object (where the imitated trajectory is centred). Right matches: keypoint pairs whose live match lies within 3 cm of where the true alignment puts the demonstration's keypoint. eval/src/alignment.rs.\n", a.seconds);
+    let _ = writeln!(s, "The executor's steps up to imitation (`rpx-exec --imitate geometric -z 10` defaults) on every executed task's scene seeds 0..{}, in-process ({:.0} s). Error: distance between where the fit and the truth put the demonstration's task object in the live camera; combined: the fit weights' mean of the accepted demonstrations against the live object (where the imitated trajectory is centred). Right matches: keypoint pairs whose live match lies within 3 cm of where the true alignment puts the demonstration's keypoint. eval/src/alignment.rs.\n", r.config.alignment_seeds, a.seconds);
     let _ = writeln!(s, "| index | episodes | right keypoint matches | demos fitted | accepted | fitted within 2 cm | median error, fitted (cm) | median error, accepted (cm) | median rotation (°) | combined within 2 cm | median combined (cm) |\n|---|---|---|---|---|---|---|---|---|---|---|");
     for m in &a.summaries {
         let _ = writeln!(

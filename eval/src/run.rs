@@ -174,6 +174,8 @@ pub struct Timings {
     pub oracle_s: f64,
     #[serde(default)]
     pub succession_s: f64,
+    #[serde(default)]
+    pub alignment_s: f64,
     pub metrics_s: f64,
     pub exec_s: f64,
     pub total_s: f64,
@@ -472,6 +474,7 @@ pub fn run(cfg: &RunConfig, work: Option<&Path>) -> Result<Results, RunError> {
     results.timings.oracle_s = t.elapsed().as_secs_f64();
 
     // 4b. The executor's live alignment against the truth, on the executed tasks' scenes.
+    let t = Instant::now();
     let tasks = cfg.executed_tasks();
     if let (true, Some(truth), false) = (index_ok, &truth, cfg.alignment_seeds == 0 || tasks.is_empty()) {
         let opened: Vec<(&str, Result<rpx_core::index::Index, String>)> = [("index", dir.join("index")), ("oracle", oracle_dir.clone())]
@@ -487,6 +490,7 @@ pub fn run(cfg: &RunConfig, work: Option<&Path>) -> Result<Results, RunError> {
             Err(e) => results.stage_errors.push(format!("live alignment: {e}")),
         }
     }
+    results.timings.alignment_s = t.elapsed().as_secs_f64();
 
     // 5. Executor episodes in the simulated world.
     let t = Instant::now();
