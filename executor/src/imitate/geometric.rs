@@ -80,11 +80,14 @@ pub struct GeometricParams {
     /// --seed 1`, 10 scene seeds per task), and the object is turned in the live scene too.
     pub yaw_search: f64,
     pub yaw_step: f64,
+    /// A turn away from the headings must gain this much consensus weight, in units of the
+    /// strongest pair's weight.
+    pub yaw_min_gain: f64,
 }
 
 impl Default for GeometricParams {
     fn default() -> Self {
-        Self { relevance_sigma: 0.05, inlier_threshold: 0.03, min_spread: 0.04, max_rms: 0.03, max_disagreement: 0.10, weight_sigma: 0.01, seed: 0, table_inlier_threshold: 0.03, yaw_search: 0.6, yaw_step: 2f64.to_radians() }
+        Self { relevance_sigma: 0.05, inlier_threshold: 0.03, min_spread: 0.04, max_rms: 0.03, max_disagreement: 0.10, weight_sigma: 0.01, seed: 0, table_inlier_threshold: 0.03, yaw_search: 0.6, yaw_step: 2f64.to_radians(), yaw_min_gain: 1.0 }
     }
 }
 
@@ -342,13 +345,23 @@ pub fn table_aligned_fit(d: &Demonstration, demo_table: &Plane, live_table: &Pla
         (total, inl)
     };
     // The heading's yaw, and turns of it about the table normal (nearest the heading first, so
-    // ties keep it): per yaw the weighted one-point consensus of the shifts; the best overall.
+    // ties keep it): per yaw the weighted one-point consensus of the shifts. A turn replaces the
+    // heading only when its consensus outweighs the heading's by `yaw_min_gain` of the strongest
+    // pair's weight: a small object's matches (a can's) agree under any yaw about as well, and
+    // a turn the matches do not ask for turns the whole approach.
     let steps = if params.yaw_search > 0.0 && params.yaw_step > 0.0 { (params.yaw_search / params.yaw_step).floor() as i64 } else { 0 };
+    let strongest = pairs.iter().map(|p| p.2).fold(0.0, f64::max);
+    let mut heading_score = f64::INFINITY;
     let mut best: Option<(f64, UnitQuaternion<f64>, Vec<Vector3<f64>>, Vec<usize>)> = None;
     for k in (0..=steps).flat_map(|k| if k == 0 { vec![0] } else { vec![k, -k] }) {
         let rotation = UnitQuaternion::from_axis_angle(&live_table.normal, k as f64 * params.yaw_step) * heading;
         let shifts = shifts_under(&rotation);
         let Some((sc, inl)) = shifts.iter().map(|t| score(&shifts, t)).max_by(|a, b| a.0.total_cmp(&b.0)) else { continue };
+        if k == 0 {
+            heading_score = sc;
+        } else if sc < heading_score + params.yaw_min_gain * strongest {
+            continue;
+        }
         if best.as_ref().is_none_or(|b| sc > b.0 + 1e-9) {
             best = Some((sc, rotation, shifts, inl));
         }
@@ -647,6 +660,25 @@ mod tests {
         // The headings alone leave the object turned: its corners 1–2 cm off.
         let heading = table_aligned_fit(&demo, &table, &table, &lp, &GeometricParams { yaw_search: 0.0, ..params });
         assert!(worst(&heading) > 0.01, "{heading:?}");
+    }
+
+    #[test]
+    fn a_small_object_keeps_the_headings_yaw() {
+        // Six keypoints within 2 cm of a can's axis, matched with a few millimetres of noise,
+        // the object only moved: some turn fits the noise a little better, not by a match.
+        let n = nalgebra::Unit::new_normalize(Vector3::new(0.0, -50f64.to_radians().sin(), -50f64.to_radians().cos()));
+        let table = Plane { normal: n, offset: 0.9 };
+        let centre = Point3::from(-n.into_inner() * 0.9);
+        let (u, v) = (Vector3::x(), n.cross(&Vector3::x()));
+        let object: Vec<Point3<f64>> = (0..6).map(|k| centre + u * (0.004 * k as f64 - 0.01) + v * (0.02 * (k % 2) as f64 - 0.01) + n.into_inner() * (0.02 * k as f64)).collect();
+        let noise = [0.003, -0.002, 0.0025, -0.003, 0.001, -0.0015];
+        let live: Vec<Option<Point3<f64>>> = object.iter().zip(noise).map(|(p, e)| Some(p + u * (0.08 + e) + v * (0.05 - e))).collect();
+        let hands: Vec<HandPose> = (0..10).map(|t| hand_at(centre + n.into_inner() * 0.05, t as f64 / 10.0)).collect();
+        let demo = Demonstration { label: "d".into(), keypoints: object.iter().map(|p| Some(*p)).collect(), hands, times_s: (0..10).map(|t| t as f64).collect() };
+        let lp = LivePoints { points: live, weights: vec![0.8; 6] };
+        let fit = table_aligned_fit(&demo, &table, &table, &lp, &GeometricParams { relevance_sigma: 10.0, ..Default::default() });
+        assert!(fit.transform.unwrap().rotation.angle() < 1e-9, "{fit:?}");
+        assert_eq!(fit.inliers, 6);
     }
 
     #[test]
