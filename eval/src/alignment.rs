@@ -7,7 +7,7 @@
 //! geometric -z 10`) on the rendered live frame. Each demonstration `c`'s fit `T_c` (its first
 //! camera → the live camera) is compared with the true one,
 //! `T*_c = T_cam_live⁻¹ · T_obj_live · T_obj_c⁻¹ · T_cam_c` (the oracle's alignment,
-//! [`crate::oracle::write_aligned_index`]), at the demonstration's task object: the object's
+//! [`crate::oracle::LiveScene::from_demo`]), at the demonstration's task object: the object's
 //! origin in the demonstration's first camera, `p_c`, goes to `T_c p_c`, and truly to the live
 //! object's origin `p*` (the same point for every demonstration). The combined error is that of
 //! the fit weights' mean, `|Σ w_c T_c p_c − p*|`: where the imitated trajectory is centred.
@@ -100,7 +100,6 @@ pub struct AlignmentSummary {
 pub struct Alignment {
     pub summaries: Vec<AlignmentSummary>,
     pub episodes: Vec<EpisodeAlignment>,
-    pub seconds: f64,
 }
 
 /// Distance (cm) between `fit · p` and `truth · p`, and the angle (degrees) between their
@@ -116,8 +115,7 @@ fn true_alignment(index: &Index, truth: &Truth, label: &str, live: &LiveScene) -
     let doc = index.trajectory(clip).ok()??;
     let first = truth.frame_at(*doc.timestamps_ns.first()?)?;
     let object = doc.timestamps_ns.iter().filter_map(|t| truth.frame_at(*t)).find_map(|f| f.object)?;
-    let to_live = live.camera.inverse() * live.object * object.inverse() * first.camera;
-    Some((to_live, first.camera.inverse() * Point3::from(object.translation.vector)))
+    Some((live.from_demo(&first.camera, &object), first.camera.inverse() * Point3::from(object.translation.vector)))
 }
 
 fn median(mut v: Vec<f64>) -> Option<f64> {
@@ -206,7 +204,6 @@ pub fn summarise(name: &str, episodes: &[&EpisodeAlignment]) -> AlignmentSummary
 
 /// Every task × seed through each `(name, index)`; progress to stderr.
 pub fn measure(indexes: &[(&str, &Index)], truth: &Truth, tasks: &[(String, String)], seeds: &[u64], size: (u32, u32)) -> Result<Alignment, String> {
-    let t = std::time::Instant::now();
     let models = Models::from_env().map_err(|e| format!("loading the executor's models: {e}"))?;
     let mut out = Alignment::default();
     for (name, index) in indexes {
@@ -219,7 +216,6 @@ pub fn measure(indexes: &[(&str, &Index)], truth: &Truth, tasks: &[(String, Stri
         let mine: Vec<&EpisodeAlignment> = out.episodes.iter().filter(|e| e.index == *name).collect();
         out.summaries.push(summarise(name, &mine));
     }
-    out.seconds = t.elapsed().as_secs_f64();
     Ok(out)
 }
 

@@ -1,7 +1,8 @@
 //! rpx-eval: the evaluation harness. It measures each compiler stage against the ground truth
 //! of a synthetic `rpx-sim record-human` recording — clip segmentation F1, stabilisation ATE/RPE,
 //! hand-joint error, keypoint consistency, caption primitive accuracy, retrieval precision/recall
-//! (direct and indirect commands), the executor's live alignment against the true one — runs the paper's experiments as `rpx-exec --backend sim`
+//! (direct and indirect commands), the executor's live alignment against the true one — runs
+//! the paper's experiments as `rpx-exec --backend sim`
 //! episodes (Table 1 per configuration: geometric, KAT, replay baseline, ground-truth oracle;
 //! success against Z; with/without distractors; learning in succession), writes `report.md`,
 //! `results.json` and PNG plots, and checks regression floors.

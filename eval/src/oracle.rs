@@ -206,6 +206,15 @@ pub struct LiveScene {
     pub object: Isometry3<f64>,
 }
 
+impl LiveScene {
+    /// The true demonstration → live transform: a clip's first camera (T_world_camera) into the
+    /// live camera, carried by the demo's task object (T_world_object, at rest before the hand
+    /// reaches it) onto the live one: `T_cam_live⁻¹ · T_obj_live · T_obj_demo⁻¹ · T_cam_first`.
+    pub fn from_demo(&self, first_camera: &Isometry3<f64>, demo_object: &Isometry3<f64>) -> Isometry3<f64> {
+        self.camera.inverse() * self.object * demo_object.inverse() * first_camera
+    }
+}
+
 /// What [`write_aligned_index`] kept.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct AlignedSummary {
@@ -236,7 +245,7 @@ pub fn write_aligned_index(src: &Path, dst: &Path, dataset: &str, truth: &Truth,
         let doc = HandTrajectoryDoc::from_bytes(&index.object(&traj)?, &traj.to_string())?;
         let frames: Vec<&FrameTruth> = doc.timestamps_ns.iter().map(|t| truth.frame_at(*t).ok_or_else(|| cerr(format!("timestamp {t} ns is no frame of the ground truth")))).collect::<Result<_, _>>()?;
         let (Some(first), Some(object)) = (frames.first(), frames.iter().find_map(|f| f.object)) else { continue };
-        let to_live = live.camera.inverse() * live.object * object.inverse() * first.camera;
+        let to_live = live.from_demo(&first.camera, &object);
         let joints = doc.joints.iter().map(|j| j.map(|p| {
             let q = to_live * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
             [q.x as f32, q.y as f32, q.z as f32]

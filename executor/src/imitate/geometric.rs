@@ -76,8 +76,9 @@ pub struct GeometricParams {
     /// [`table_aligned_fit`] searches the yaw about the table normal within ± this of the
     /// cameras' headings (rad; 0: the headings alone), in steps of `yaw_step`. A person faces
     /// what they work on from beside it, the robot's camera faces its table: with the headings
-    /// alone the fits' rotations were 21° off (median of rpx-eval's live alignment, `quick
-    /// --seed 1`, 10 scene seeds per task), and the object is turned in the live scene too.
+    /// alone the fits' rotations were 21° off (median of rpx-eval's live alignment with the
+    /// search off, `quick --seed 1`, 10 scene seeds per task), and the object is turned in the
+    /// live scene too.
     pub yaw_search: f64,
     pub yaw_step: f64,
     /// A turn away from the headings must gain this much consensus weight, in units of the
@@ -353,7 +354,7 @@ pub fn table_aligned_fit(d: &Demonstration, demo_table: &Plane, live_table: &Pla
     let strongest = pairs.iter().map(|p| p.2).fold(0.0, f64::max);
     let mut heading_score = f64::INFINITY;
     let mut best: Option<(f64, UnitQuaternion<f64>, Vec<Vector3<f64>>, Vec<usize>)> = None;
-    for k in (0..=steps).flat_map(|k| if k == 0 { vec![0] } else { vec![k, -k] }) {
+    for k in std::iter::once(0).chain((1..=steps).flat_map(|k| [k, -k])) {
         let rotation = UnitQuaternion::from_axis_angle(&live_table.normal, k as f64 * params.yaw_step) * heading;
         let shifts = shifts_under(&rotation);
         let Some((sc, inl)) = shifts.iter().map(|t| score(&shifts, t)).max_by(|a, b| a.0.total_cmp(&b.0)) else { continue };
