@@ -25,6 +25,7 @@ use rpx_core::index::Index;
 use rpx_executor::pipeline::{imitate_command, Config, Models};
 use serde::{Deserialize, Serialize};
 
+use crate::evaluate::ClipLabel;
 use crate::oracle::LiveScene;
 use crate::truth::Truth;
 
@@ -53,6 +54,20 @@ pub struct DemoAlignment {
 /// inlier distance).
 pub const TRUE_MATCH_M: f64 = 0.03;
 
+/// One retrieval candidate of an episode (a clip of the command's primitive) with its
+/// ground-truth task: what the visual match ranked, and whether it was kept.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Candidate {
+    /// `recording#clip`.
+    pub clip: String,
+    /// The clip's ground-truth task (best-overlapping segment), `None` outside every segment.
+    pub task: Option<String>,
+    /// Visual match against the live frame (mean best-match cosine), when there was a view.
+    pub visual: Option<f32>,
+    /// Among the retrieved clips.
+    pub retrieved: bool,
+}
+
 /// One episode: the live scene of `task` at `seed`, through one index.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EpisodeAlignment {
@@ -61,6 +76,12 @@ pub struct EpisodeAlignment {
     pub task: String,
     pub seed: u64,
     pub demos: Vec<DemoAlignment>,
+    /// Retrieval with the live view: every candidate clip, best first.
+    #[serde(default)]
+    pub candidates: Vec<Candidate>,
+    /// Clips of the episode's task in the index (the relevant ones for recall).
+    #[serde(default)]
+    pub relevant: usize,
     /// Error of the weighted mean of the accepted fits at the live object, cm.
     pub combined_cm: Option<f64>,
     /// Why the steps stopped before imitating (no demonstrations combined).
@@ -88,6 +109,12 @@ pub struct AlignmentSummary {
     pub true_matches: usize,
     /// Median rotation error of the fitted demonstrations, degrees.
     pub median_rotation_deg: Option<f64>,
+    /// Retrieval with the live view, pooled over the episodes that retrieved: retrieved clips of
+    /// the episode's task over retrieved clips, and over the index's clips of that task.
+    #[serde(default)]
+    pub retrieval_precision: Option<f64>,
+    #[serde(default)]
+    pub retrieval_recall: Option<f64>,
     /// Median combined error at the live object, cm, over the episodes that imitated.
     pub median_combined_cm: Option<f64>,
     /// Episodes whose combined error is within 2 cm.
@@ -130,8 +157,10 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
 /// One episode through `index` (named `name`): the steps up to imitation on the rendered live
 /// frame of `task` at `seed` (`size` pixels), each fit against the truth.
 #[allow(clippy::too_many_arguments)]
-pub fn episode(name: &str, index: &Index, models: &Models, truth: &Truth, task: &str, command: &str, seed: u64, size: (u32, u32)) -> EpisodeAlignment {
-    let mut out = EpisodeAlignment { index: name.into(), task: task.into(), seed, demos: vec![], combined_cm: None, error: None };
+pub fn episode(name: &str, index: &Index, models: &Models, truth: &Truth, labels: &[ClipLabel], task: &str, command: &str, seed: u64, size: (u32, u32)) -> EpisodeAlignment {
+    let task_of = |clip: &str| labels.iter().find(|l| l.clip == clip).and_then(|l| l.task.clone());
+    let relevant = labels.iter().filter(|l| l.task.as_deref() == Some(task)).count();
+    let mut out = EpisodeAlignment { index: name.into(), task: task.into(), seed, demos: vec![], candidates: vec![], relevant, combined_cm: None, error: None };
     let prepared = (|| -> Result<_, String> {
         let live = crate::run::live_scene(task, seed)?;
         let sim = rpx_executor::backend::sim::SimBackend::new(task, seed).map_err(|e| e.to_string())?;
@@ -152,6 +181,17 @@ pub fn episode(name: &str, index: &Index, models: &Models, truth: &Truth, task: 
             return out;
         }
     };
+    let label = |recording: &str, i: u32| format!("{recording}#{i}");
+    let kept: Vec<String> = imitated.retrieval.clips.iter().map(|c| label(&c.recording, c.index)).collect();
+    // Without a primitive the caption cosine decided and the retrieved clips are the candidates.
+    let ranked = if imitated.retrieval.candidates.is_empty() { &imitated.retrieval.clips } else { &imitated.retrieval.candidates };
+    out.candidates = ranked
+        .iter()
+        .map(|c| {
+            let clip = label(&c.recording, c.index);
+            Candidate { task: task_of(&clip), retrieved: kept.contains(&clip), visual: c.visual, clip }
+        })
+        .collect();
     let target = live.camera.inverse() * Point3::from(live.object.translation.vector);
     let mut mean = Vector3::zeros();
     let mut wsum = 0.0;
@@ -185,6 +225,9 @@ pub fn summarise(name: &str, episodes: &[&EpisodeAlignment]) -> AlignmentSummary
     let errs = |only_accepted: bool| fitted.iter().filter(|d| d.accepted || !only_accepted).filter_map(|d| d.error_cm).collect::<Vec<_>>();
     let all = errs(false);
     let combined: Vec<f64> = episodes.iter().filter_map(|e| e.combined_cm).collect();
+    let retrieved = |e: &&EpisodeAlignment| e.candidates.iter().filter(|c| c.retrieved).count();
+    let right = |e: &&EpisodeAlignment| e.candidates.iter().filter(|c| c.retrieved && c.task.as_deref() == Some(&e.task)).count();
+    let (n_retrieved, n_right, n_relevant) = episodes.iter().filter(|e| retrieved(e) > 0).fold((0, 0, 0), |(a, b, c), e| (a + retrieved(e), b + right(e), c + e.relevant));
     AlignmentSummary {
         index: name.into(),
         episodes: episodes.len(),
@@ -196,6 +239,8 @@ pub fn summarise(name: &str, episodes: &[&EpisodeAlignment]) -> AlignmentSummary
         pairs: episodes.iter().flat_map(|e| &e.demos).filter(|d| d.true_matches.is_some()).map(|d| d.pairs).sum(),
         true_matches: episodes.iter().flat_map(|e| &e.demos).filter_map(|d| d.true_matches).sum(),
         median_rotation_deg: median(fitted.iter().filter_map(|d| d.rotation_deg).collect()),
+        retrieval_precision: (n_retrieved > 0).then(|| n_right as f64 / n_retrieved as f64),
+        retrieval_recall: (n_relevant > 0).then(|| n_right as f64 / n_relevant as f64),
         median_combined_cm: median(combined.clone()),
         combined_within_2cm: combined.iter().filter(|&&e| e <= 2.0).count(),
         imitated: combined.len(),
@@ -203,14 +248,14 @@ pub fn summarise(name: &str, episodes: &[&EpisodeAlignment]) -> AlignmentSummary
 }
 
 /// Every task × seed through each `(name, index)`; progress to stderr.
-pub fn measure(indexes: &[(&str, &Index)], truth: &Truth, tasks: &[(String, String)], seeds: &[u64], size: (u32, u32)) -> Result<Alignment, String> {
+pub fn measure(indexes: &[(&str, &Index)], truth: &Truth, labels: &[ClipLabel], tasks: &[(String, String)], seeds: &[u64], size: (u32, u32)) -> Result<Alignment, String> {
     let models = Models::from_env().map_err(|e| format!("loading the executor's models: {e}"))?;
     let mut out = Alignment::default();
     for (name, index) in indexes {
         for (task, command) in tasks {
             for &seed in seeds {
                 eprintln!("rpx-eval: alignment [{name}] {task} seed {seed}");
-                out.episodes.push(episode(name, index, &models, truth, task, command, seed, size));
+                out.episodes.push(episode(name, index, &models, truth, labels, task, command, seed, size));
             }
         }
         let mine: Vec<&EpisodeAlignment> = out.episodes.iter().filter(|e| e.index == *name).collect();
@@ -236,9 +281,10 @@ mod tests {
     #[test]
     fn the_summary_counts_fits_within_two_centimetres() {
         let d = |e: f64, accepted: bool| DemoAlignment { clip: "r#0".into(), pairs: 8, inliers: 3, accepted, weight: 0.5, error_cm: Some(e), rotation_deg: Some(1.0), true_matches: Some(2) };
-        let a = EpisodeAlignment { index: "index".into(), task: "t".into(), seed: 0, demos: vec![d(1.0, true), d(9.0, false)], combined_cm: Some(1.5), error: None };
-        let b = EpisodeAlignment { index: "index".into(), task: "t".into(), seed: 1, demos: vec![d(3.0, true)], combined_cm: Some(3.0), error: None };
-        let c = EpisodeAlignment { index: "index".into(), task: "t".into(), seed: 2, demos: vec![], combined_cm: None, error: Some("no clip".into()) };
+        let cand = |clip: &str, task: &str, retrieved: bool| Candidate { clip: clip.into(), task: Some(task.into()), visual: Some(0.5), retrieved };
+        let a = EpisodeAlignment { index: "index".into(), task: "t".into(), seed: 0, demos: vec![d(1.0, true), d(9.0, false)], candidates: vec![cand("r#0", "t", true), cand("r#1", "u", true), cand("r#2", "t", false)], relevant: 2, combined_cm: Some(1.5), error: None };
+        let b = EpisodeAlignment { index: "index".into(), task: "t".into(), seed: 1, demos: vec![d(3.0, true)], candidates: vec![cand("r#0", "t", true)], relevant: 2, combined_cm: Some(3.0), error: None };
+        let c = EpisodeAlignment { index: "index".into(), task: "t".into(), seed: 2, demos: vec![], candidates: vec![], relevant: 2, combined_cm: None, error: Some("no clip".into()) };
         let s = summarise("index", &[&a, &b, &c]);
         assert_eq!((s.episodes, s.fitted, s.accepted, s.imitated, s.combined_within_2cm), (3, 3, 2, 2, 1));
         assert_eq!(s.median_fitted_cm, Some(3.0));
@@ -246,5 +292,8 @@ mod tests {
         assert!((s.fitted_within_2cm.unwrap() - 1.0 / 3.0).abs() < 1e-12);
         assert_eq!(s.median_combined_cm, Some(2.25));
         assert_eq!((s.pairs, s.true_matches), (24, 6));
+        // Retrieved 3 clips, 2 of the task; 4 relevant over the two episodes that retrieved.
+        assert!((s.retrieval_precision.unwrap() - 2.0 / 3.0).abs() < 1e-12);
+        assert!((s.retrieval_recall.unwrap() - 0.5).abs() < 1e-12);
     }
 }

@@ -42,7 +42,14 @@ pub fn markdown(r: &Results, command: &str, plots: &[(String, String)]) -> Strin
     let _ = writeln!(s, "| seed | {} |", c.seed);
     let _ = writeln!(s, "| tasks × demos | {} × {} ({}) |", c.tasks.len(), c.demos_per_task, c.tasks.join(", "));
     let _ = writeln!(s, "| recording | {}×{}, {} fps, {} frames, {:.1} s, {} task segments |", c.width, c.height, c.fps, r.recording.frames, r.recording.seconds, r.recording.task_segments);
-    let _ = writeln!(s, "| pipeline | eval/pipelines/synthetic.toml (rplusx with `hands.source = \"device\"`) |");
+    match &r.config.pipeline {
+        Some(p) => {
+            let _ = writeln!(s, "| pipeline | {} (given with --pipeline) |", p.display());
+        }
+        None => {
+            let _ = writeln!(s, "| pipeline | eval/pipelines/synthetic.toml (rplusx with `hands.source = \"device\"`) |");
+        }
+    }
     let _ = writeln!(s, "| executor | rpx-exec --backend sim, Table 1: {} scene seeds (0..{}) per task of {}; ablations: {} seeds; live frame {}×{} |", c.episodes, c.episodes, c.executed_tasks().join(", "), c.ablation_trials, c.exec_width, c.exec_height);
     let _ = writeln!(s, "| configurations | {} |", c.configs.join(", ") + if c.llm_url.is_some() { ", kat" } else { "" });
     let _ = writeln!(s, "| machine | {} ({} logical CPUs) |", r.machine.cpu, r.machine.logical_cpus);
@@ -323,14 +330,16 @@ fn alignment_markdown(r: &Results) -> String {
     let mut s = String::new();
     let Some(a) = &r.alignment else { return s };
     let _ = writeln!(s, "\n## Live alignment (each demonstration's fit into the live camera vs the true one, at its task object)\n");
-    let _ = writeln!(s, "The executor's steps up to imitation (`rpx-exec --imitate geometric -z 10` defaults) on every executed task's scene seeds 0..{}, in-process ({:.0} s). Error: distance between where the fit and the truth put the demonstration's task object in the live camera; combined: the fit weights' mean of the accepted demonstrations against the live object (where the imitated trajectory is centred). Right matches: keypoint pairs whose live match lies within 3 cm of where the true alignment puts the demonstration's keypoint. eval/src/alignment.rs.\n", r.config.alignment_seeds, r.timings.alignment_s);
-    let _ = writeln!(s, "| index | episodes | right keypoint matches | demos fitted | accepted | fitted within 2 cm | median error, fitted (cm) | median error, accepted (cm) | median rotation (°) | combined within 2 cm | median combined (cm) |\n|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "The executor's steps up to imitation (`rpx-exec --imitate geometric -z 10` defaults) on every executed task's scene seeds 0..{}, in-process ({:.0} s). Error: distance between where the fit and the truth put the demonstration's task object in the live camera; combined: the fit weights' mean of the accepted demonstrations against the live object (where the imitated trajectory is centred). Right matches: keypoint pairs whose live match lies within 3 cm of where the true alignment puts the demonstration's keypoint. Live retrieval: the clips retrieved with the live view (the command's primitive, then the visual match) that show the episode's task, over those retrieved and over the index's clips of the task. eval/src/alignment.rs.\n", r.config.alignment_seeds, r.timings.alignment_s);
+    let _ = writeln!(s, "| index | episodes | live retrieval precision | recall | right keypoint matches | demos fitted | accepted | fitted within 2 cm | median error, fitted (cm) | median error, accepted (cm) | median rotation (°) | combined within 2 cm | median combined (cm) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for m in &a.summaries {
         let _ = writeln!(
             s,
-            "| {} | {} | {} of {} | {} | {} | {} | {} | {} | {} | {} of {} | {} |",
+            "| {} | {} | {} | {} | {} of {} | {} | {} | {} | {} | {} | {} | {} of {} | {} |",
             m.index,
             m.episodes,
+            m.retrieval_precision.map_or("—".into(), |p| format!("{p:.2}")),
+            m.retrieval_recall.map_or("—".into(), |p| format!("{p:.2}")),
             m.true_matches,
             m.pairs,
             m.fitted,
@@ -344,13 +353,26 @@ fn alignment_markdown(r: &Results) -> String {
             opt(m.median_combined_cm)
         );
     }
-    let _ = writeln!(s, "\n| index | task | seed | combined (cm) | per demonstration: error cm (right matches/inliers/pairs), * accepted |\n|---|---|---|---|---|");
+    let _ = writeln!(s, "\n| index | task | seed | combined (cm) | per demonstration: error cm (right matches/inliers/pairs), * accepted | candidates: clip visual match, * retrieved, [task] when another |\n|---|---|---|---|---|---|");
     for e in &a.episodes {
+        let candidates = e
+            .candidates
+            .iter()
+            .map(|c| {
+                let clip = c.clip.rsplit('#').next().unwrap_or(&c.clip);
+                let other = match c.task.as_deref() {
+                    Some(t) if t == e.task => String::new(),
+                    t => format!(" [{}]", t.unwrap_or("none")),
+                };
+                format!("#{clip} {}{}{other}", c.visual.map_or("—".into(), |v| format!("{v:.2}")), if c.retrieved { "*" } else { "" })
+            })
+            .collect::<Vec<_>>()
+            .join(", ");
         let per = match &e.error {
             Some(err) => format!("error: {err}"),
             None => e.demos.iter().map(|d| format!("{}{} ({}/{}/{})", if d.accepted { "*" } else { "" }, d.error_cm.map_or("—".into(), |c| format!("{c:.1}")), d.true_matches.map_or("—".into(), |n| n.to_string()), d.inliers, d.pairs)).collect::<Vec<_>>().join(", "),
         };
-        let _ = writeln!(s, "| {} | {} | {} | {} | {} |", e.index, e.task, e.seed, opt(e.combined_cm), per.replace('|', "/"));
+        let _ = writeln!(s, "| {} | {} | {} | {} | {} | {} |", e.index, e.task, e.seed, opt(e.combined_cm), per.replace('|', "/"), candidates);
     }
     s
 }

@@ -76,6 +76,10 @@ pub struct RunConfig {
     /// steps up to imitation in-process, about 2 s each; 0 skips it).
     #[serde(default)]
     pub alignment_seeds: usize,
+    /// A pipeline file to build with instead of the embedded `eval/pipelines/synthetic.toml`
+    /// (to measure a pipeline change without rebuilding rpx-eval).
+    #[serde(default)]
+    pub pipeline: Option<PathBuf>,
 }
 
 fn default_configs() -> Vec<String> {
@@ -108,6 +112,7 @@ impl RunConfig {
             llm_url: None,
             llm_model: None,
             alignment_seeds: 5,
+            pipeline: None,
         }
     }
     /// `rpx-eval full` (`make eval`): all eight tasks × 10 demos at 320×240, 15 fps; Table 1 with
@@ -358,9 +363,13 @@ fn build(bin: &Path, dir: &Path, index: &str, jobs: usize) -> Result<(String, f6
 }
 
 /// The dataset and pipeline files of a work directory.
-fn write_dataset(dir: &Path) -> Result<(), RunError> {
+fn write_dataset(dir: &Path, pipeline: Option<&Path>) -> Result<(), RunError> {
     let io = |what: String| move |e| RunError::Io { what, source: e };
-    std::fs::write(dir.join("synthetic.toml"), SYNTHETIC_PIPELINE).map_err(io("writing the pipeline".into()))?;
+    let text = match pipeline {
+        Some(p) => std::fs::read_to_string(p).map_err(io(format!("reading the pipeline {}", p.display())))?,
+        None => SYNTHETIC_PIPELINE.to_string(),
+    };
+    std::fs::write(dir.join("synthetic.toml"), text).map_err(io("writing the pipeline".into()))?;
     std::fs::write(dir.join("dataset.toml"), "name = \"synthetic\"\nlicence = \"CC0-1.0\"\nprovenance = \"rpx-sim record-human (rpx-eval)\"\nrecordings = [\"recordings/*.mcap\"]\n").map_err(io("writing the dataset".into()))
 }
 
@@ -400,7 +409,7 @@ pub fn run(cfg: &RunConfig, work: Option<&Path>) -> Result<Results, RunError> {
     }
 
     // 2. Compile it.
-    write_dataset(&dir)?;
+    write_dataset(&dir, cfg.pipeline.as_deref())?;
     let t = Instant::now();
     eprintln!("rpx-eval: building the index ({})", dir.join("index").display());
     let built = build(&build_bin, &dir, "index", cfg.jobs);
@@ -485,7 +494,8 @@ pub fn run(cfg: &RunConfig, work: Option<&Path>) -> Result<Results, RunError> {
         let indexes: Vec<(&str, &rpx_core::index::Index)> = opened.iter().filter_map(|(n, i)| i.as_ref().ok().map(|i| (*n, i))).collect();
         let commands: Vec<(String, String)> = tasks.iter().map(|t| (t.clone(), TaskKind::parse(t).map(|k| k.command().to_string()).unwrap_or_else(|_| t.clone()))).collect();
         let seeds: Vec<u64> = (0..cfg.alignment_seeds as u64).collect();
-        match crate::alignment::measure(&indexes, truth, &commands, &seeds, (cfg.exec_width, cfg.exec_height)) {
+        let labels = results.metrics.as_ref().map_or(&[][..], |m| &m.segmentation.clip_labels[..]);
+        match crate::alignment::measure(&indexes, truth, labels, &commands, &seeds, (cfg.exec_width, cfg.exec_height)) {
             Ok(a) => results.alignment = Some(a),
             Err(e) => results.stage_errors.push(format!("live alignment: {e}")),
         }
@@ -633,7 +643,7 @@ fn succession(cfg: &RunConfig, sim: &Path, build_bin: &Path, exec: &Path, dir: &
         s.errors.push(format!("preparing {}: {e}", sdir.display()));
         return s;
     }
-    if let Err(e) = write_dataset(&sdir) {
+    if let Err(e) = write_dataset(&sdir, cfg.pipeline.as_deref()) {
         s.errors.push(e.to_string());
         return s;
     }

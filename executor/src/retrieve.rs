@@ -297,6 +297,12 @@ pub fn command_primitive(command: &str) -> Option<&'static str> {
 /// a 3D point within `radius` of any `focus` point (the demonstrated fingertips; the 16 nearest
 /// patches when none is that close), of their best cosine among the live patches. `None` when
 /// the clip has no patch with a point or the descriptors differ in dimension.
+///
+/// It says whether a clip's scene looks like the live one, not which object it shows: over all
+/// eight simulated tasks (object colours drawn per scene, the person's view much closer than
+/// the robot's), a can's, a beer's and a phone's clips match each other's live scenes alike
+/// (0.83–0.89 with DINO keys; keeping only the patches above the clip's table did not separate
+/// them either; `rpx-eval`'s live retrieval precision, seed 1).
 pub fn visual_match(clip: &PatchSet, focus: &[Point3<f64>], radius: f64, live: &PatchSet) -> Option<f32> {
     if clip.dim() != live.dim() || live.is_empty() {
         return None;

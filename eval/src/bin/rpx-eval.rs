@@ -103,6 +103,10 @@ struct RunArgs {
     /// Keep the recording and index in this directory (default: a temporary one, removed).
     #[arg(long)]
     work: Option<PathBuf>,
+    /// Build with this pipeline file instead of the embedded eval/pipelines/synthetic.toml
+    /// (the report names it).
+    #[arg(long)]
+    pipeline: Option<PathBuf>,
     /// Override a floor: NAME=VALUE (e.g. clip_f1=0.95); repeatable.
     #[arg(long = "floor")]
     floors: Vec<String>,
@@ -150,6 +154,10 @@ fn run_mode(mut cfg: RunConfig, a: RunArgs) -> Result<bool> {
     cfg.exec_height = a.exec_height.unwrap_or(cfg.exec_height);
     cfg.llm_url = a.llm_url.clone();
     cfg.llm_model = a.llm_model.clone();
+    if let Some(p) = &a.pipeline {
+        anyhow::ensure!(p.is_file(), "--pipeline {}: no such file (give a pipeline TOML such as eval/pipelines/synthetic.toml)", p.display());
+        cfg.pipeline = Some(std::fs::canonicalize(p).with_context(|| format!("--pipeline {}", p.display()))?);
+    }
     for t in cfg.tasks.iter().chain(&cfg.exec_tasks).chain(&cfg.succession_tasks) {
         rpx_sim::tasks::TaskKind::parse(t).map_err(|e| anyhow::anyhow!("{e}"))?;
     }
