@@ -194,7 +194,21 @@ pub fn run_in_world(
     plan: &Plan,
     opts: &EpisodeOptions,
 ) -> Result<EpisodeReport, SimError> {
+    run_in_world_observed(task, w, plan, opts, f64::INFINITY, &mut |_, _| {})
+}
+
+/// [`run_in_world`], calling `observe(t, world)` before the physics step at plan time 0 and
+/// every `every` seconds after (to render snapshots of the episode, say).
+pub fn run_in_world_observed(
+    task: &TaskInstance,
+    w: &mut World,
+    plan: &Plan,
+    opts: &EpisodeOptions,
+    every: f64,
+    observe: &mut dyn FnMut(f64, &mut World),
+) -> Result<EpisodeReport, SimError> {
     plan.validate()?;
+    let mut next_observation = 0.0;
     let dt = w.timestep();
     let t_end = plan.duration() + opts.settle;
     let n = (t_end / dt).ceil() as usize;
@@ -238,6 +252,10 @@ pub fn run_in_world(
             w.set_arm_target_vel(q, plan.joint_velocity(t));
         }
         w.set_gripper(plan.gripper_at(t));
+        if t >= next_observation {
+            observe(t, w);
+            next_observation += every;
+        }
         w.step();
         task.update_progress(w, &mut progress, start_z);
         let (q, c) = (w.arm_qpos(), w.arm_target());
@@ -382,5 +400,22 @@ mod tests {
         let ra = run_episode(&a, &Plan::hold(0.2), &EpisodeOptions::default()).unwrap();
         let rb = run_episode(&b, &Plan::hold(0.2), &EpisodeOptions::default()).unwrap();
         assert_eq!(ra, rb);
+    }
+
+    /// The observer sees plan time 0 and then every period (through the settling time too),
+    /// and observing changes nothing about the episode.
+    #[test]
+    fn the_observer_is_called_every_period_without_changing_the_episode() {
+        let task = TaskInstance::new(TaskKind::GraspCan, 5);
+        let opts = EpisodeOptions { settle: 0.25, ..Default::default() };
+        let mut w = task.build_world().unwrap();
+        let mut times = Vec::new();
+        let observed = run_in_world_observed(&task, &mut w, &Plan::hold(0.5), &opts, 0.2, &mut |t, _| times.push(t)).unwrap();
+        assert_eq!(times.len(), 4, "{times:?}");
+        assert_eq!(times[0], 0.0);
+        for (k, t) in times.iter().enumerate() {
+            assert!((t - 0.2 * k as f64).abs() <= w.timestep() + 1e-9, "{times:?}");
+        }
+        assert_eq!(observed, run_episode(&task, &Plan::hold(0.5), &opts).unwrap());
     }
 }

@@ -54,6 +54,15 @@ enum Cmd {
         seed: u64,
         #[arg(long)]
         plan: PathBuf,
+        /// Write head-camera snapshots of the episode here (PNG, named by plan time).
+        #[arg(long)]
+        snapshots: Option<PathBuf>,
+        /// Seconds of plan time between snapshots.
+        #[arg(long, default_value_t = 1.0, requires = "snapshots")]
+        every: f64,
+        /// Snapshot size (width height).
+        #[arg(long, num_args = 2, default_values_t = [640, 480], requires = "snapshots")]
+        snapshot_size: Vec<u32>,
     },
     /// List the tasks and their commands.
     Tasks,
@@ -130,11 +139,33 @@ fn main() -> Result<()> {
             let r = run_episode(&t, &plan, &EpisodeOptions::default())?;
             println!("{}", serde_json::to_string_pretty(&r)?);
         }
-        Cmd::Run { task, seed, plan } => {
+        Cmd::Run { task, seed, plan, snapshots, every, snapshot_size } => {
             let t = TaskInstance::new(TaskKind::parse(&task)?, seed);
             let text = std::fs::read_to_string(&plan).with_context(|| format!("reading {}", plan.display()))?;
             let p: Plan = serde_json::from_str(&text).with_context(|| format!("{}: not a joint plan", plan.display()))?;
-            let r = run_episode(&t, &p, &EpisodeOptions::default())?;
+            let r = match snapshots {
+                None => run_episode(&t, &p, &EpisodeOptions::default())?,
+                Some(dir) => {
+                    anyhow::ensure!(every > 0.0 && every.is_finite(), "--every {every}: give a positive number of seconds");
+                    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+                    let mut w = t.build_world()?;
+                    let mut cam = rpx_sim::camera::RgbdCamera::new(&w, rpx_sim::scene::HEAD_CAMERA, snapshot_size[0], snapshot_size[1])?;
+                    let mut failed: Option<anyhow::Error> = None;
+                    let r = rpx_sim::episode::run_in_world_observed(&t, &mut w, &p, &EpisodeOptions::default(), every, &mut |time, w| {
+                        let f = cam.render(w);
+                        let path = dir.join(format!("t{time:07.2}.png"));
+                        let saved = image::RgbImage::from_raw(f.width, f.height, f.rgb.clone()).ok_or_else(|| anyhow::anyhow!("rendered buffer is not {}×{} RGB", f.width, f.height)).and_then(|img| img.save(&path).with_context(|| format!("writing {}", path.display())));
+                        if let (Err(e), None) = (saved, &failed) {
+                            failed = Some(e);
+                        }
+                    })?;
+                    if let Some(e) = failed {
+                        return Err(e);
+                    }
+                    eprintln!("rpx-sim: snapshots every {every} s in {}", dir.display());
+                    r
+                }
+            };
             println!("{}", serde_json::to_string_pretty(&r)?);
         }
         #[cfg(feature = "intera")]
