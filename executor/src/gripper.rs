@@ -399,11 +399,87 @@ pub fn nearer_half_turn(poses: &[GripperPose], reference: &UnitQuaternion<f64>) 
     }
 }
 
+/// The trajectory with each pose whose approach axis points less than `steepness` (radians)
+/// below level turned about its own closing axis (through the grip site) until it does, or as
+/// far down as that turn can take it: the fingertips stay where they were and the jaws still
+/// close along the same line, but the gripper's body comes from higher up. A hand takes a can
+/// from the side with its wrist low, which the hand-to-gripper mapping turns into an approach
+/// that points up (20–30° in the simulated demonstrations); the 2F-85's body is 15 cm long
+/// and the Sawyer's wrist links bulkier than a human's, and along such an approach they meet
+/// the table. The planner tries these tilts when the demonstrated approach fails the table
+/// check. Poses already steep enough, and poses whose closing axis is vertical (no turn about
+/// it lowers the approach), are kept.
+///
+/// ```
+/// use nalgebra::{UnitQuaternion, Vector3};
+/// use rpx_core::geometry::Pose;
+/// use rpx_executor::gripper::{tilt_up, GripperPose};
+/// // Approaching along +x and 20° upwards, fingers closing along y: the body lies below.
+/// let up20 = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2 - 20f64.to_radians());
+/// let g = GripperPose { pose: Pose::from_parts(Vector3::new(0.5, 0.0, 0.1).into(), up20), opening: 1.0 };
+/// let t = tilt_up(&[g], &Vector3::z(), 30f64.to_radians());
+/// let z = t[0].pose.rotation * Vector3::z();
+/// assert!((z.z + 0.5).abs() < 1e-9, "the approach now points 30° down");
+/// assert_eq!(t[0].pose.translation, g.pose.translation);
+/// ```
+pub fn tilt_up(poses: &[GripperPose], up: &Vector3<f64>, steepness: f64) -> Vec<GripperPose> {
+    let Some(up) = up.try_normalize(1e-9) else { return poses.to_vec() };
+    let want = steepness.sin();
+    poses
+        .iter()
+        .map(|g| {
+            // About the local y, z turns towards ±x: how far below level it points, as a
+            // function of the turn θ towards down, is R sin(θ + φ) with R sin φ = −z·up and
+            // R cos φ = |x·up|.
+            let (x_up, z_up) = ((g.pose.rotation * Vector3::x()).dot(&up), (g.pose.rotation * Vector3::z()).dot(&up));
+            let r = x_up.hypot(z_up);
+            if -z_up >= want || x_up.abs() < 1e-6 {
+                return *g;
+            }
+            let phi = (-z_up).atan2(x_up.abs());
+            let theta = if want < r { (want / r).asin() - phi } else { std::f64::consts::FRAC_PI_2 - phi };
+            let turn = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -theta.max(0.0) * x_up.signum());
+            GripperPose { pose: Pose::from_parts(g.pose.translation, g.pose.rotation * turn), opening: g.opening }
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use rpx_core::geometry::pose_from_axis_angle;
     use rpx_core::hand::Handedness;
+
+    proptest::proptest! {
+        /// Tilting keeps both fingertips (they lie on the closing axis it turns about), never
+        /// lowers the gripper's body, and leaves the approach at least as steep as asked where
+        /// a turn about that axis can make it so.
+        #[test]
+        fn a_tilt_keeps_the_fingertips_and_steepens_the_approach(ax in -1.0f64..1.0, ay in -1.0f64..1.0, az in -1.0f64..1.0, deg in 0.0f64..60.0, x in -0.5f64..0.5, z in -0.2f64..0.4) {
+            let axis = Vector3::new(ax, ay, az);
+            proptest::prop_assume!(axis.norm() > 0.1);
+            let rot = UnitQuaternion::from_scaled_axis(axis.normalize() * 2.0 * axis.norm());
+            let g = GripperPose { pose: Pose::from_parts(Translation3::new(x, 0.1, z), rot), opening: 0.7 };
+            let up = Vector3::z();
+            let t = tilt_up(&[g], &up, deg.to_radians())[0];
+            for side in [-1.0, 1.0] {
+                let tip = Point3::new(0.0, side * STROKE_M / 2.0, 0.0);
+                proptest::prop_assert!((t.pose * tip - g.pose * tip).norm() < 1e-9);
+            }
+            let steep = |p: &GripperPose| -(p.pose.rotation * Vector3::z()).z;
+            let body = Point3::new(0.0, 0.0, -0.15);
+            proptest::prop_assert!((t.pose * body).z >= (g.pose * body).z - 1e-9, "the body does not drop");
+            let (x_up, z_up) = ((rot * Vector3::x()).z, (rot * Vector3::z()).z);
+            let reachable = x_up.hypot(z_up) >= deg.to_radians().sin();
+            if reachable && x_up.abs() > 1e-6 {
+                proptest::prop_assert!(steep(&t) >= deg.to_radians().sin() - 1e-9, "{} < {}", steep(&t), deg.to_radians().sin());
+            }
+            if steep(&g) >= deg.to_radians().sin() {
+                proptest::prop_assert_eq!(t.pose, g.pose);
+            }
+            proptest::prop_assert_eq!(t.opening, g.opening);
+        }
+    }
 
     /// A hand built around a known gripper pose `g`: tips on the gripper's y axis `gap` apart,
     /// knuckle midpoint behind (−z) and slightly sideways, the rest of the hand further back.

@@ -21,7 +21,18 @@
 //! `approach_height` above the first pose in a straight line of the grip site (a joint-space
 //! move only where that line has no continuous IK solution), then
 //! follows a straight line down and the trajectory, trying the first pose's IK branches
-//! nearest-first ([`Planner::solve_trajectory`]).
+//! nearest-first and taking the first whose every configuration passes the safety checks
+//! ([`Planner::solve_trajectory_where`]); IK lifts links near the table in the arm's null space
+//! ([`Planner::with_clearance`]). Where the demonstrated gripper orientation and its half turn
+//! both fail IK or safety, the approach is tilted about the closing axis to at least 0°, 20°
+//! and 40° below level in turn ([`crate::gripper::tilt_up`]; a hand's side grasp approaches
+//! from below level, which puts the 2F-85's body and the Sawyer's wrist on the table); each
+//! refused variant is printed with its reason.
+//!
+//! Measured (`rpx-eval quick` seed 1, 4 tasks × 2 scene seeds, Table 1 only): the link margin,
+//! the clearance, the branch choice and the tilts took the geometric imitator from 1/8 to 2/8
+//! (the first closed microwave from a compiled index) and the aligned upper bound from 4/8 to
+//! 5/8; plans that were refused now run, and the grasps that run miss the can.
 //!
 //! Gripper open/close: a person's grip width is not the 2F-85's command (the object stops the
 //! fingers), so for grasps the mapped opening is split at the midpoint of its range over the
@@ -57,12 +68,16 @@ use crate::keypoints::{common_keypoints_near, match_live, patch_points, Keypoint
 use crate::observation::{Observation, TableParams};
 use crate::plan::{max_jump, time_parameterise, IkParams, JointPath, Planner, TimingLimits};
 use crate::retrieve::{Retrieval, RetrievalParams};
-use crate::safety::{check_path, check_timing, SafetyLimits, SafetyViolation};
+use crate::safety::{check_configuration, check_path, check_timing, SafetyLimits, SafetyViolation};
 use crate::sawyer::{Joints, Sawyer};
 
 /// rpx-sim's ready pose (`rpx_sim::robot::READY_QPOS`), the default start configuration of a
 /// plan. A real backend starts from the measured joint states instead.
 pub const READY_JOINTS: Joints = [-1.7, -1.18, 0.0, 2.18, 0.0, 0.57, 3.3161];
+
+/// IK keeps the arm's links this much above the safety check's `link_margin` where it can
+/// ([`Planner::with_clearance`]), so that the check passes with room to spare.
+pub const LINK_CLEARANCE_SLACK_M: f64 = 0.015;
 
 /// Everything the live steps can be told.
 #[derive(Debug, Clone)]
@@ -82,7 +97,8 @@ pub struct Config {
     pub ik: IkParams,
     /// Table height in the base frame; `None` estimates the table plane from the live depth.
     pub table_height: Option<f64>,
-    /// Clearance above the table; `None`: 2 cm for grasps, 5 mm for press/push (they touch).
+    /// Clearance the gripper keeps above the table; `None`: 2 cm for grasps, 5 mm for
+    /// press/push (they touch). The arm's links keep [`SafetyLimits::sawyer`]'s `link_margin`.
     pub table_margin: Option<f64>,
     /// Fraction of the URDF joint speed limits the plan may use.
     pub velocity_scale: f64,
@@ -101,6 +117,10 @@ pub struct Config {
     pub max_step_rad: f64,
     /// Largest shift along the table normal that puts a trajectory onto the live table, m.
     pub max_table_shift: f64,
+    /// Approach steepnesses (degrees below level, [`crate::gripper::tilt_up`]) tried in turn
+    /// when the demonstrated gripper orientation and its half turn both fail IK or safety (not
+    /// wiping).
+    pub tilts_deg: Vec<f64>,
     /// Leading and trailing hand poses more than this under the live table are dropped
     /// (the hand entering and leaving the view from below the table's edge), metres.
     pub under_table_trim: f64,
@@ -147,6 +167,7 @@ impl Default for Config {
             max_step_m: 0.01,
             max_step_rad: 0.05,
             max_table_shift: 0.12,
+            tilts_deg: vec![0.0, 20.0, 40.0],
             under_table_trim: 0.02,
             wipe_depth: -0.002,
             wipe_contact_band: 0.03,
@@ -460,7 +481,7 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
     // approach axis: where the nearer one fails IK or safety (the Sawyer's wrist offset puts
     // right_j5 below a low horizontal gripper, onto the table), it is planned instead.
     let other: Vec<GripperPose> = nearer.iter().map(crate::gripper::half_turn).collect();
-    let plan_poses = |mut in_base: Vec<GripperPose>, turned: bool, timer: &mut Timer| -> Result<(Vec<GripperPose>, Vec<Joints>, Vec<f64>, f64), ExecError> {
+    let plan_poses = |mut in_base: Vec<GripperPose>, variant: &str, timer: &mut Timer| -> Result<(Vec<GripperPose>, Vec<Joints>, Vec<f64>, f64), ExecError> {
         // The trajectory sits on the live table (see safety::fit_to_table): raised when the
         // demonstrations went under it, and for wiping (contact along the table) snapped onto it.
         let margin = cfg.table_margin.unwrap_or(if interaction == Interaction::Grasp { 0.02 } else { 0.005 });
@@ -476,13 +497,16 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
         let dense = densify_gripper_path(&in_base, cfg.max_step_m, cfg.max_step_rad);
         let dense = if wipe { crate::safety::scrub(&dense, &table, target, cfg.wipe_scrub_amplitude, cfg.wipe_scrub_wavelength) } else { dense };
         let dense_closed: Vec<f64> = dense.iter().map(|g| if g.opening < 0.5 { 1.0 } else { 0.0 }).collect();
+        // How steeply the approach axis points down (90° straight down, negative: upwards).
+        let up = table.normal.into_inner();
+        let (steep_min, steep_max) = in_base.iter().map(|g| (-(g.pose.rotation * nalgebra::Vector3::z()).dot(&up)).clamp(-1.0, 1.0).asin().to_degrees()).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), d| (a.min(d), b.max(d)));
         timer.done(
             "gripper",
             format!(
-                "{interaction:?}: {} poses ({trimmed_start} at the start and {trimmed_end} at the end under the table dropped) → {} waypoints{}; lowest point {:.3} m above the table, moved {:+.3} m{}, {clamped} poses laid onto it",
+                "{interaction:?}: {} poses ({trimmed_start} at the start and {trimmed_end} at the end under the table dropped) → {} waypoints{}; approach {steep_min:.0}° to {steep_max:.0}° below level; lowest point {:.3} m above the table, moved {:+.3} m{}, {clamped} poses laid onto it",
                 in_base.len(),
                 dense.len(),
-                if turned { " (half turn about the approach axis)" } else { "" },
+                variant,
                 table_fit.lowest_before_m,
                 table_fit.shift_m,
                 if table_fit.exceeded { format!(" (needed more than the {:.2} m bound)", cfg.max_table_shift) } else { String::new() }
@@ -492,7 +516,10 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
         // 5. IK: a joint-space move from the start configuration to a pre-approach pose above the
         // first one (clear of the table), a straight line down to it, then the trajectory; the
         // first pose's IK branches are tried nearest-first until the whole path is continuous.
-        let planner = Planner::new(robot, cfg.ik.clone());
+        let limits = SafetyLimits { table_margin: margin, ..SafetyLimits::sawyer(table) };
+        // IK lifts a link that comes within 2 cm of the table out of the way where the arm's
+        // redundancy allows (the safety check holds it to `link_margin`).
+        let planner = Planner::new(robot, cfg.ik.clone()).with_clearance(table, limits.link_margin + LINK_CLEARANCE_SLACK_M);
         let lift = table.normal.into_inner() * cfg.approach_height;
         let mut above = dense[0];
         above.pose.translation.vector += lift;
@@ -516,36 +543,67 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
         // bring the wrist down onto the table between two high poses) is needed; where the line
         // has no continuous solution, or the trajectory cannot go on from its end, the trajectory
         // is solved from the start configuration and reached by a joint-space move.
+        // Of the first pose's IK branches, one whose every configuration passes the safety
+        // checks (a link kept off the table) is taken over a nearer one that fails them.
+        let safe = |q: &Joints| check_configuration(robot, 0, q, &limits).is_ok();
         let line = transit(&planner, &risen_last, &above.pose, cfg);
-        let from_line = line.as_ref().and_then(|l| l.last()).and_then(|end| planner.solve_trajectory(&targets, end, 8).ok().filter(|(q, _)| max_jump(q, end).1 <= planner.params().max_joint_jump));
+        let from_line = line.as_ref().and_then(|l| l.last()).and_then(|end| planner.solve_trajectory_where(&targets, end, 8, safe).ok().filter(|(q, _)| max_jump(q, end).1 <= planner.params().max_joint_jump));
         let (q_above, rest, line) = match (from_line, line) {
             (Some((q, rest)), Some(line)) => (q, rest, line),
             _ => {
-                let (q, rest) = planner.solve_trajectory(&targets, &cfg.start, 8).map_err(|e| ExecError::Ik(format!("pre-approach pose: {e}")))?;
+                let (q, rest) = planner.solve_trajectory_where(&targets, &cfg.start, 8, safe).map_err(|e| ExecError::Ik(format!("pre-approach pose: {e}")))?;
                 (q, rest, joint_interpolation(&risen_last, &q, 0.1))
             }
         };
         let mut approach: Vec<Joints> = risen[..risen.len() - 1].to_vec();
         approach.extend(&line[..line.len().saturating_sub(1)]);
-        approach.extend(joint_interpolation(line.last().unwrap_or(&risen_last), &q_above, 0.1));
+        let swing = joint_interpolation(line.last().unwrap_or(&risen_last), &q_above, 0.1);
+        let parts = format!("{} rising, {} across, {} joint-space, {lead} down onto the first pose", risen.len() - 1, line.len().saturating_sub(1), swing.len());
+        approach.extend(swing);
         let mut path = JointPath { targets: approach.iter().map(|q| robot.forward(q)).collect(), solutions: approach.iter().map(|q| Ok(*q)).collect() };
         let failed = rest.solutions.iter().filter(|s| s.is_err()).count();
         path.targets.extend(rest.targets);
         path.solutions.extend(rest.solutions);
         let mut all_closed = vec![dense_closed[0]; approach.len() + lead];
         all_closed.extend(&dense_closed);
-        timer.done("IK", format!("{} waypoints ({} approach), {failed} without a solution", path.solutions.len(), approach.len() + lead));
+        timer.done("IK", format!("{} waypoints ({} approach: {parts}), {failed} without a solution", path.solutions.len(), approach.len() + lead));
 
         // 6. Safety, then timing per gripper segment.
-        let limits = SafetyLimits { table_margin: margin, ..SafetyLimits::sawyer(table) };
         let unsafe_ = |violation: SafetyViolation| ExecError::Safety { violation, normal: [table.normal.x, table.normal.y, table.normal.z], offset: table.offset };
         let joints = check_path(robot, &path, &cfg.start, &limits).map_err(unsafe_)?;
         Ok((in_base, joints, all_closed, margin))
     };
-    let (in_base, joints, all_closed, margin) = match plan_poses(nearer, turned, &mut timer) {
-        Ok(planned) => planned,
-        Err(first @ (ExecError::Ik(_) | ExecError::Safety { .. })) => plan_poses(other, !turned, &mut timer).map_err(|_| first)?,
-        Err(e) => return Err(e),
+    // Then, where both fail IK or safety, the same two tilted up about the closing axis
+    // (gripper::tilt_up: the fingertips stay, the approach comes more from above, the wrist
+    // off the table); wiping points straight down already.
+    let half = |t: bool| if t { " (half turn about the approach axis)" } else { "" };
+    let mut variants: Vec<(Vec<GripperPose>, String)> = vec![(nearer.clone(), half(turned).into()), (other.clone(), half(!turned).into())];
+    if !wipe {
+        let up = table.normal.into_inner();
+        for deg in cfg.tilts_deg.iter().copied() {
+            for (poses, t) in [(&nearer, turned), (&other, !turned)] {
+                let label = format!("{} (approach tilted to ≥ {deg:.0}° below level about the closing axis)", if t { " (half turn)" } else { "" });
+                variants.push((crate::gripper::tilt_up(poses, &up, deg.to_radians()), label));
+            }
+        }
+    }
+    let mut first_error: Option<ExecError> = None;
+    let mut planned = None;
+    for (poses, label) in variants {
+        match plan_poses(poses, &label, &mut timer) {
+            Ok(p) => {
+                planned = Some(p);
+                break;
+            }
+            Err(e @ (ExecError::Ik(_) | ExecError::Safety { .. })) => {
+                timer.done("safety", format!("refused{label}: {e}"));
+                first_error.get_or_insert(e);
+            }
+            Err(e) => return Err(e),
+        }
+    }
+    let Some((in_base, joints, all_closed, margin)) = planned else {
+        return Err(first_error.unwrap_or_else(|| ExecError::Ik("no gripper trajectory to plan".into())));
     };
     let timing = TimingLimits::from_robot(robot, cfg.velocity_scale, cfg.acceleration);
     let mut plan = timed_plan(command, interaction, &joints, &all_closed, &timing, cfg)?;

@@ -32,6 +32,7 @@
 //! ```
 
 use crate::sawyer::{Joints, Sawyer, DOF};
+use rpx_core::geometry::Plane;
 use nalgebra::{SMatrix, SVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -99,7 +100,12 @@ pub struct JointPath {
 pub struct Planner<'a> {
     robot: &'a Sawyer,
     params: IkParams,
+    /// The table and the height the arm's links keep above it ([`Planner::with_clearance`]).
+    clearance: Option<(Plane, f64)>,
 }
+
+/// Iterations a converged IK attempt may spend lifting a link in the null space.
+const CLEARANCE_ITERATIONS: usize = 40;
 
 struct Attempt {
     q: Joints,
@@ -120,7 +126,53 @@ pub(crate) fn max_jump(a: &Joints, b: &Joints) -> (usize, f64) {
 
 impl<'a> Planner<'a> {
     pub fn new(robot: &'a Sawyer, params: IkParams) -> Self {
-        Self { robot, params }
+        Self { robot, params, clearance: None }
+    }
+
+    /// Keep the arm's links `above` metres over `table` where the redundancy allows: once an
+    /// attempt reaches its pose, links lower than that ([`crate::safety::link_heights`])
+    /// are lifted by motion along the Jacobian's null space (the 7-DoF arm's elbow and wrist
+    /// swivel, which leave the grip site where it is). The branch nearest the previous
+    /// waypoint often holds the wrist low beside a low side grasp, and no safety check can
+    /// then pass; the lift is an exact null-space step (the eigenvector of JᵀJ with the
+    /// smallest eigenvalue), the task error it leaks to second order corrected by the next
+    /// iterations.
+    pub fn with_clearance(mut self, table: Plane, above: f64) -> Self {
+        self.clearance = Some((table, above));
+        self
+    }
+
+    /// How far the links are below the clearance, summed (metres; 0 when clear or unset).
+    fn deficit(&self, q: &Joints) -> f64 {
+        let Some((table, above)) = self.clearance.as_ref() else { return 0.0 };
+        crate::safety::link_heights(self.robot, q, table).iter().map(|h| (above - h).max(0.0)).sum()
+    }
+
+    /// A null-space step that lowers [`Planner::deficit`], if a clearance is set, a link is
+    /// below it and the null space moves the low links: along the eigenvector of JᵀJ with the
+    /// smallest eigenvalue, the deficit's slope by central differences, a step to its linear
+    /// zero (at most 0.1 rad). Links the pose itself holds low (the flange beside a level grasp)
+    /// do not move along it and do not stop the others from being lifted.
+    fn lift_step(&self, q: &Joints, j: &SMatrix<f64, 6, DOF>, deficit: f64) -> Option<SVector<f64, DOF>> {
+        if deficit <= 0.0 {
+            return None;
+        }
+        let eig = (j.transpose() * j).symmetric_eigen();
+        let k = eig.eigenvalues.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).map(|(k, _)| k)?;
+        let n: SVector<f64, DOF> = eig.eigenvectors.column(k).into_owned();
+        let eps = 1e-4;
+        let at = |t: f64| {
+            let mut v = *q;
+            for (x, d) in v.iter_mut().zip(n.iter()) {
+                *x += d * t;
+            }
+            self.deficit(&v)
+        };
+        let slope = (at(eps) - at(-eps)) / (2.0 * eps);
+        if slope.abs() < 1e-3 {
+            return None;
+        }
+        Some(n * (-deficit / slope).clamp(-0.1, 0.1))
     }
 
     pub fn params(&self) -> &IkParams {
@@ -146,7 +198,11 @@ impl<'a> Planner<'a> {
         let p = &self.params;
         let mut q = self.inside(start);
         let mut best = Attempt { q, position_error: f64::INFINITY, rotation_error: f64::INFINITY };
-        for _ in 0..p.max_iterations {
+        let mut lifted = 0;
+        let mut lifted_best: Option<(f64, Attempt)> = None;
+        let mut last_deficit: Option<f64> = None;
+        let mut stalled = 0;
+        for _ in 0..p.max_iterations + CLEARANCE_ITERATIONS {
             let (pose, j) = self.robot.forward_with_jacobian(&q);
             let ep = target.translation.vector - pose.translation.vector;
             let er = (target.rotation * pose.rotation.inverse()).scaled_axis();
@@ -154,8 +210,34 @@ impl<'a> Planner<'a> {
             if pe + re < best.position_error + best.rotation_error {
                 best = Attempt { q, position_error: pe, rotation_error: re };
             }
-            if pe <= p.position_tolerance && re <= p.rotation_tolerance {
-                break;
+            let reached = pe <= p.position_tolerance && re <= p.rotation_tolerance;
+            // Reached: done, unless a link is to be lifted; then null-space lifts, each followed
+            // by the task correction of what it leaked, keeping the reached configuration with
+            // the smallest deficit.
+            if reached {
+                let deficit = if self.clearance.is_some() { self.deficit(&q) } else { 0.0 };
+                if lifted_best.as_ref().is_none_or(|(d, _)| deficit < *d) {
+                    lifted_best = Some((deficit, Attempt { q, position_error: pe, rotation_error: re }));
+                }
+                // Five lifts in a row that did not lower the deficit by 0.1 mm end the
+                // lifting: the low links are held there by the pose, or by a joint limit.
+                match last_deficit {
+                    Some(d) if deficit >= d - 1e-4 => stalled += 1,
+                    _ => stalled = 0,
+                }
+                let progressing = stalled < 5;
+                last_deficit = Some(deficit);
+                let lift = if lifted < CLEARANCE_ITERATIONS && progressing { self.lift_step(&q, &j, deficit) } else { None };
+                let Some(dq) = lift else {
+                    return lifted_best.map(|(_, a)| a).unwrap_or(Attempt { q, position_error: pe, rotation_error: re });
+                };
+                lifted += 1;
+                let mut next = q;
+                for (v, d) in next.iter_mut().zip(dq.iter()) {
+                    *v += d;
+                }
+                q = self.inside(&next);
+                continue;
             }
             // Bounded task-space error keeps far-away starts from overshooting.
             let ep = if pe > 0.2 { ep * (0.2 / pe) } else { ep };
@@ -183,7 +265,7 @@ impl<'a> Planner<'a> {
             }
             q = self.inside(&next);
         }
-        best
+        lifted_best.map(|(_, a)| a).unwrap_or(best)
     }
 
     /// Solve one pose from a seed configuration (restarts on failure); no continuity check.
@@ -253,6 +335,15 @@ impl<'a> Planner<'a> {
     /// from which the rest of the trajectory is unreachable without a flip; trying the first
     /// pose's branches avoids that.
     pub fn solve_trajectory(&self, targets: &[Pose], start: &Joints, candidates: usize) -> Result<(Joints, JointPath), IkFailure> {
+        self.solve_trajectory_where(targets, start, candidates, |_| true)
+    }
+
+    /// [`Planner::solve_trajectory`], where a candidate's path also needs every configuration
+    /// to pass `accept` (e.g. the safety checks' table clearance): the 7-DoF arm reaches most
+    /// poses with its elbow and wrist on either side, and the nearest branch may hold a link
+    /// on the table while another clears it. Without an accepted path, the one that got
+    /// furthest (solved and accepted) is returned.
+    pub fn solve_trajectory_where(&self, targets: &[Pose], start: &Joints, candidates: usize, accept: impl Fn(&Joints) -> bool) -> Result<(Joints, JointPath), IkFailure> {
         let Some(first) = targets.first() else {
             return Err(IkFailure::NotConverged { attempts: 0, position_error: f64::INFINITY, rotation_error: f64::INFINITY });
         };
@@ -260,19 +351,22 @@ impl<'a> Planner<'a> {
         if firsts.is_empty() {
             return self.solve(first, start).map(|q| (q, self.solve_path(targets, &q)));
         }
-        let mut best: Option<(usize, Joints, JointPath)> = None;
+        // Each candidate's path is solved only until its first failed or refused waypoint; the
+        // furthest-reaching one is solved through to the end when none is accepted, so what
+        // fails further on (IK or safety) is still reported by its waypoint.
+        let mut best: Option<(usize, Joints)> = None;
         for q0 in firsts {
-            let path = self.solve_path(targets, &q0);
-            let reached = path.solutions.iter().position(|s| s.is_err()).unwrap_or(path.solutions.len());
-            if reached == path.solutions.len() {
+            let path = self.solve_path_until(targets, &q0, Some(&|q: &Joints| !accept(q)));
+            let reached = path.solutions.iter().position(|s| s.as_ref().map_or(true, |q| !accept(q))).unwrap_or(path.solutions.len());
+            if reached == targets.len() {
                 return Ok((q0, path));
             }
             if best.as_ref().is_none_or(|b| reached > b.0) {
-                best = Some((reached, q0, path));
+                best = Some((reached, q0));
             }
         }
-        let (_, q0, path) = best.expect("at least one candidate was tried");
-        Ok((q0, path))
+        let (_, q0) = best.expect("at least one candidate was tried");
+        Ok((q0, self.solve_path(targets, &q0)))
     }
 
     /// A configuration drawn uniformly within the joint limits.
@@ -287,6 +381,12 @@ impl<'a> Planner<'a> {
     /// IK for every pose of a trajectory, starting from the robot's current configuration
     /// `start`; each waypoint must stay within `max_joint_jump` of the previous solution.
     pub fn solve_path(&self, targets: &[Pose], start: &Joints) -> JointPath {
+        self.solve_path_until(targets, start, None)
+    }
+
+    /// [`Planner::solve_path`]; with `stop`, ending after the first waypoint that fails or whose
+    /// solution `stop` refuses (the path then has fewer solutions than targets).
+    fn solve_path_until(&self, targets: &[Pose], start: &Joints, stop: Option<&dyn Fn(&Joints) -> bool>) -> JointPath {
         let p = &self.params;
         let mut rng = ChaCha8Rng::seed_from_u64(p.seed);
         let mut prev = *start;
@@ -328,10 +428,14 @@ impl<'a> Planner<'a> {
                 Some((_, jump, joint)) => Err(IkFailure::Discontinuous { joint: crate::sawyer::ARM_JOINTS[joint], jump, limit: p.max_joint_jump }),
                 None => Err(IkFailure::NotConverged { attempts: tries + 1, position_error: closest_err.0, rotation_error: closest_err.1 }),
             };
+            let end = stop.is_some_and(|stop| outcome.as_ref().map_or(true, stop));
             if let Ok(q) = &outcome {
                 prev = *q;
             }
             solutions.push(outcome);
+            if end {
+                break;
+            }
         }
         JointPath { targets: targets.to_vec(), solutions }
     }
@@ -641,5 +745,33 @@ mod tests {
         // Not absurdly slow: joint 6 moves 2 rad at ≤ 2.27 rad/s.
         assert!(traj.duration() < 10.0, "{}", traj.duration());
         assert!(time_parameterise(&[], &limits).is_err());
+    }
+}
+#[cfg(test)]
+mod clearance_tests {
+    use super::*;
+
+    /// A level side grasp 6 cm over the table: plain IK leaves the wrist's links on the table
+    /// (measured: 2.2–2.6 cm under it), IK with a clearance lifts them in the null space until
+    /// only what the pose itself holds low remains (the flange's cylinder beside the grip site,
+    /// 5 mm over the table), and both reach the pose.
+    #[test]
+    fn clearance_lifts_the_wrist_off_the_table_where_the_null_space_allows() {
+        let arm = Sawyer::load_default().unwrap();
+        let table = Plane::horizontal(-0.1);
+        let level = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::y_axis(), std::f64::consts::FRAC_PI_2);
+        let q0 = [0.0, -0.8, 0.0, 1.6, 0.0, 0.8, 0.0];
+        let lowest = |q: &Joints| crate::safety::link_heights(&arm, q, &table).into_iter().fold(f64::INFINITY, f64::min);
+        for (x, y) in [(0.6, -0.2), (0.5, 0.0)] {
+            let target = Pose::from_parts(nalgebra::Translation3::new(x, y, -0.04), level);
+            let plain = Planner::new(&arm, IkParams::default()).solve(&target, &q0).unwrap();
+            let lifted = Planner::new(&arm, IkParams::default()).with_clearance(table, 0.02).solve(&target, &q0).unwrap();
+            for q in [&plain, &lifted] {
+                let (pe, re) = pose_error(&arm, q, &target);
+                assert!(pe < 1e-3 && re < 1e-2, "({x}, {y}): {pe} m, {re} rad");
+            }
+            assert!(lowest(&plain) < 0.0, "({x}, {y}): plain IK's lowest link {:.4} m", lowest(&plain));
+            assert!(lowest(&lifted) > 0.004, "({x}, {y}): lifted lowest link {:.4} m", lowest(&lifted));
+        }
     }
 }

@@ -8,7 +8,11 @@
 //! The table check tests the arm links' volumes and the gripper's points: the lowest point of
 //! every arm link's URDF collision primitive (spheres and cylinders, [`Sawyer::collisions`]; the
 //! same shapes as rpx-sim's Sawyer), the flange and wrist joints (j4–j6), the grip site and the
-//! two fingertips at the gripper's widest opening. `table_margin` must cover the fingers' radii.
+//! two fingertips at the gripper's widest opening. The gripper's points keep `table_margin`,
+//! which must cover the fingers' radii; the arm's links and joint origins keep `link_margin`
+//! (5 mm): their collision primitives already bound the links' volumes, and a grasp from the
+//! side holds the wrist low (its 2 cm refused can grasps whose link 5 sphere cleared the table
+//! by 1.4–1.9 cm, `make eval-quick` at 59f2751).
 //!
 //! ```
 //! use rpx_core::geometry::Plane;
@@ -37,8 +41,10 @@ pub struct SafetyLimits {
     pub workspace_max: [f64; 3],
     /// The table top, normal pointing up (away from the table).
     pub table: Plane,
-    /// Clearance every checked point keeps above the table, metres.
+    /// Clearance the gripper's points (grip site, fingertips) keep above the table, metres.
     pub table_margin: f64,
+    /// Clearance the arm's links (their collision primitives) and joint origins keep, metres.
+    pub link_margin: f64,
     /// Largest change of any joint between consecutive waypoints, radians.
     pub max_joint_step: f64,
     /// Keep joints this far inside the URDF limits, radians.
@@ -47,7 +53,8 @@ pub struct SafetyLimits {
 
 impl SafetyLimits {
     /// Defaults for a Sawyer at a table: a box in front of the robot within its reach
-    /// (x −0.15–1.1 m, y ±0.9 m, z −0.5–0.9 m), 2 cm table clearance, 0.5 rad per waypoint.
+    /// (x −0.15–1.1 m, y ±0.9 m, z −0.5–0.9 m), 2 cm table clearance for the gripper and 5 mm
+    /// for the links, 0.5 rad per waypoint.
     /// The box reaches 30 cm behind the base's y–z plane because rpx-sim's ready pose holds the
     /// grip site at x ≈ 0 (y ≈ −0.5 m) and the joint-space move out of it swings the wrist
     /// behind the base by up to ~25 cm: a box starting at x = 0 refused the robot's own moves.
@@ -57,6 +64,7 @@ impl SafetyLimits {
             workspace_max: [1.1, 0.9, 0.9],
             table,
             table_margin: 0.02,
+            link_margin: 0.005,
             max_joint_step: 0.5,
             joint_margin: 0.0,
         }
@@ -113,6 +121,28 @@ fn table_points(robot: &Sawyer, q: &Joints, up: &Vector3<f64>) -> Vec<(String, P
     out
 }
 
+/// Height above `table` of each arm link's lowest point (the lowest point of its collision
+/// primitive: the volumes [`check_configuration`] holds to `link_margin`), metres, in
+/// [`Sawyer::collisions`] order. IK keeps them up with null-space motion
+/// ([`crate::plan::Planner::with_clearance`]).
+pub fn link_heights(robot: &Sawyer, q: &Joints, table: &Plane) -> Vec<f64> {
+    let up = table.normal.into_inner();
+    let poses = robot.frame_poses(q);
+    robot
+        .link_collision_poses(&poses)
+        .into_iter()
+        .map(|(c, pose)| {
+            let down = pose.rotation.inverse() * -up;
+            table.signed_distance(&(Point3::from(pose.translation.vector) - up * c.shape.reach(&down)))
+        })
+        .collect()
+}
+
+/// The gripper's points among [`table_points`] (the rest are the arm's links and joints).
+fn is_gripper_point(name: &str) -> bool {
+    name == "grip site" || name.starts_with("fingertip")
+}
+
 /// Check one configuration as waypoint `waypoint` (limits, workspace, table).
 pub fn check_configuration(robot: &Sawyer, waypoint: usize, q: &Joints, limits: &SafetyLimits) -> Result<(), SafetyViolation> {
     for (j, (v, l)) in q.iter().zip(robot.limits()).enumerate() {
@@ -128,8 +158,9 @@ pub fn check_configuration(robot: &Sawyer, waypoint: usize, q: &Joints, limits: 
     }
     for (point, p) in table_points(robot, q, &limits.table.normal.into_inner()) {
         let height = limits.table.signed_distance(&p);
-        if height < limits.table_margin {
-            return Err(SafetyViolation::Table { waypoint, point, height, margin: limits.table_margin });
+        let margin = if is_gripper_point(&point) { limits.table_margin } else { limits.link_margin };
+        if height < margin {
+            return Err(SafetyViolation::Table { waypoint, point, height, margin });
         }
     }
     Ok(())
@@ -386,7 +417,7 @@ mod tests {
             points.iter().filter(|(n, _)| n != "right_l5 collision sphere").all(|(_, p)| p.z > table + margin + 0.02).then_some((q, table))
         });
         let (q, table_z) = found.expect("a configuration where link 5 is the arm's lowest part");
-        let limits = SafetyLimits { table_margin: margin, ..SafetyLimits::sawyer(Plane::horizontal(table_z)) };
+        let limits = SafetyLimits { table_margin: margin, link_margin: margin, ..SafetyLimits::sawyer(Plane::horizontal(table_z)) };
         let j5 = arm.frames(&q).into_iter().find(|(n, _)| n == "right_j5").unwrap().1.translation.z;
         assert!(j5 > table_z + margin, "right_j5's origin clears the table");
         match check_configuration(&arm, 3, &q, &limits) {
@@ -395,6 +426,36 @@ mod tests {
                 assert!((height + 0.01).abs() < 1e-9, "{height}");
             }
             other => panic!("expected the link 5 sphere on the table, got {other:?}"),
+        }
+    }
+
+    /// The links keep `link_margin` (their collision shapes are volumes already), the gripper
+    /// `table_margin`: link 5's sphere 1 cm over the table passes the defaults, and the same
+    /// clearance fails once the links are held to the gripper's 2 cm.
+    #[test]
+    fn a_link_a_centimetre_over_the_table_passes_the_link_margin() {
+        use rand::{Rng, SeedableRng};
+        let arm = Sawyer::load_default().unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        let up = Vector3::z();
+        let found = (0..20_000).find_map(|_| {
+            let q: Joints = std::array::from_fn(|j| rng.random_range(arm.limits()[j].lower..arm.limits()[j].upper));
+            let points = table_points(&arm, &q, &up);
+            let sphere = points.iter().find(|(n, _)| n == "right_l5 collision sphere")?.1.z;
+            let table = sphere - 0.01;
+            points.iter().filter(|(n, _)| n != "right_l5 collision sphere").all(|(_, p)| p.z > table + 0.025).then_some((q, table))
+        });
+        let (q, table_z) = found.expect("a configuration where link 5 is the arm's lowest part");
+        let defaults = SafetyLimits::sawyer(Plane::horizontal(table_z));
+        assert_eq!((defaults.table_margin, defaults.link_margin), (0.02, 0.005));
+        assert_eq!(check_configuration(&arm, 0, &q, &defaults), Ok(()));
+        let strict = SafetyLimits { link_margin: 0.02, ..defaults };
+        match check_configuration(&arm, 0, &q, &strict) {
+            Err(SafetyViolation::Table { point, height, margin, .. }) => {
+                assert_eq!(point, "right_l5 collision sphere");
+                assert!((height - 0.01).abs() < 1e-9 && margin == 0.02, "{height} {margin}");
+            }
+            other => panic!("expected link 5 under the 2 cm margin, got {other:?}"),
         }
     }
 

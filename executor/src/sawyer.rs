@@ -264,6 +264,18 @@ impl Sawyer {
         out
     }
 
+    /// The chain's node poses as [`Sawyer::frames`] orders them, without names or the grip
+    /// site: what [`Sawyer::link_collision_poses`] needs, in IK's inner loop.
+    pub fn frame_poses(&self, q: &Joints) -> Vec<Pose> {
+        self.arm.set_joint_positions_unchecked(q);
+        self.arm.update_transforms().iter().map(from_k).collect()
+    }
+
+    /// [`Sawyer::collision_poses`] from [`Sawyer::frame_poses`].
+    pub fn link_collision_poses(&self, poses: &[Pose]) -> Vec<(&LinkCollision, Pose)> {
+        self.collisions.iter().filter_map(|c| poses.get(c.frame).map(|f| (c, f * c.origin))).collect()
+    }
+
     /// Grip-site pose and its geometric Jacobian at `q`.
     pub fn forward_with_jacobian(&self, q: &Joints) -> (Pose, Jacobian) {
         self.arm.set_joint_positions_unchecked(q);
