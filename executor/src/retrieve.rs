@@ -76,6 +76,9 @@ pub struct RetrievalParams {
     /// Weight of the caption cosine against the visual match in a candidate's score.
     pub caption_weight: f32,
     /// Candidates whose visual match is further than this below the best one's are dropped.
+    /// 0.25: the visual match does not tell objects apart (see [`visual_match`]), and with
+    /// DINO tokens a task's own clips spread up to 0.23 below the best candidate (a light's
+    /// second clip 0.12 below its first, a microwave's 0.23; `rpx-eval` live retrieval).
     pub visual_margin: f32,
     /// A candidate needs at least this visual match (mean best-match cosine) to be plausible.
     pub min_visual: f32,
@@ -92,7 +95,7 @@ impl Default for RetrievalParams {
             require_demonstration: true,
             by_primitive: true,
             caption_weight: 0.5,
-            visual_margin: 0.1,
+            visual_margin: 0.25,
             min_visual: 0.3,
             focus_radius: 0.12,
         }
