@@ -29,10 +29,11 @@
 //! from below level, which puts the 2F-85's body and the Sawyer's wrist on the table); each
 //! refused variant is printed with its reason.
 //!
-//! Measured (`rpx-eval quick` seed 1, 4 tasks × 2 scene seeds, Table 1 only): the link margin,
-//! the clearance, the branch choice and the tilts took the geometric imitator from 1/8 to 2/8
-//! (the first closed microwave from a compiled index) and the aligned upper bound from 4/8 to
-//! 5/8; plans that were refused now run, and the grasps that run miss the can.
+//! Measured (`rpx-eval quick` seed 1, 4 tasks × 2 scene seeds, Table 1, at 1c9a8f7 with DINO
+//! keys): the link margin, the clearance, the branch choice and the tilts took the geometric
+//! imitator from 1/8 to 2/8 (the first closed microwave from a compiled index) and the aligned
+//! upper bound from 4/8 to 5/8; plans that were refused now run, and the grasps that run miss
+//! the can.
 //!
 //! Gripper open/close: a person's grip width is not the 2F-85's command (the object stops the
 //! fingers), so for grasps the mapped opening is split at the midpoint of its range over the

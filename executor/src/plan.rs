@@ -215,7 +215,7 @@ impl<'a> Planner<'a> {
             // by the task correction of what it leaked, keeping the reached configuration with
             // the smallest deficit.
             if reached {
-                let deficit = if self.clearance.is_some() { self.deficit(&q) } else { 0.0 };
+                let deficit = self.deficit(&q);
                 if lifted_best.as_ref().is_none_or(|(d, _)| deficit < *d) {
                     lifted_best = Some((deficit, Attempt { q, position_error: pe, rotation_error: re }));
                 }

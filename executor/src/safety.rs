@@ -30,7 +30,7 @@ use crate::gripper::STROKE_M;
 use crate::plan::{JointPath, TimedTrajectory, TimingLimits};
 use crate::sawyer::{Joints, Sawyer, ARM_JOINTS, DOF};
 use nalgebra::{Point3, Vector3};
-use rpx_core::geometry::Plane;
+use rpx_core::geometry::{Plane, Pose};
 
 /// The limits a plan must respect (base frame of the robot).
 #[derive(Debug, Clone, PartialEq)]
@@ -98,14 +98,9 @@ pub enum SafetyViolation {
 /// frame; its origin alone let the link touch the table).
 fn table_points(robot: &Sawyer, q: &Joints, up: &Vector3<f64>) -> Vec<(String, Point3<f64>)> {
     let frames = robot.frames(q);
-    let mut out: Vec<(String, Point3<f64>)> = robot
-        .collision_poses(&frames)
-        .into_iter()
-        .map(|(c, pose)| {
-            let down = pose.rotation.inverse() * -up;
-            (format!("{} collision {}", c.link, c.shape.name()), Point3::from(pose.translation.vector) - up * c.shape.reach(&down))
-        })
-        .collect();
+    let poses: Vec<Pose> = frames.iter().map(|(_, p)| *p).collect();
+    let mut out: Vec<(String, Point3<f64>)> =
+        link_lowest_points(robot, &poses, up).into_iter().map(|(c, p)| (format!("{} collision {}", c.link, c.shape.name()), p)).collect();
     for (name, pose) in &frames {
         match name.as_str() {
             "right_j4" | "right_j5" | "right_j6" | "right_hand" => out.push((name.clone(), Point3::from(pose.translation.vector))),
@@ -126,14 +121,18 @@ fn table_points(robot: &Sawyer, q: &Joints, up: &Vector3<f64>) -> Vec<(String, P
 /// [`Sawyer::collisions`] order. IK keeps them up with null-space motion
 /// ([`crate::plan::Planner::with_clearance`]).
 pub fn link_heights(robot: &Sawyer, q: &Joints, table: &Plane) -> Vec<f64> {
-    let up = table.normal.into_inner();
-    let poses = robot.frame_poses(q);
+    link_lowest_points(robot, &robot.frame_poses(q), &table.normal.into_inner()).into_iter().map(|(_, p)| table.signed_distance(&p)).collect()
+}
+
+/// The lowest point along `-up` of every arm link's collision primitive, from the chain's node
+/// poses ([`Sawyer::frame_poses`]).
+fn link_lowest_points<'a>(robot: &'a Sawyer, poses: &[Pose], up: &Vector3<f64>) -> Vec<(&'a crate::sawyer::LinkCollision, Point3<f64>)> {
     robot
-        .link_collision_poses(&poses)
+        .collision_poses(poses)
         .into_iter()
         .map(|(c, pose)| {
             let down = pose.rotation.inverse() * -up;
-            table.signed_distance(&(Point3::from(pose.translation.vector) - up * c.shape.reach(&down)))
+            (c, Point3::from(pose.translation.vector) - up * c.shape.reach(&down))
         })
         .collect()
 }

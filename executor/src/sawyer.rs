@@ -201,10 +201,11 @@ impl Sawyer {
     }
 
     /// Each arm link collision primitive's pose in the base frame, with the primitive, from the
-    /// chain's `frames` at a configuration ([`Sawyer::frames`]; taken, not recomputed, so a
-    /// caller that also needs the frames runs the forward kinematics once).
-    pub fn collision_poses(&self, frames: &[(String, Pose)]) -> Vec<(&LinkCollision, Pose)> {
-        self.collisions.iter().filter_map(|c| frames.get(c.frame).map(|(_, f)| (c, f * c.origin))).collect()
+    /// chain's node poses at a configuration ([`Sawyer::frame_poses`], or [`Sawyer::frames`]'
+    /// poses in their order; taken, not recomputed, so a caller that also needs the frames runs
+    /// the forward kinematics once).
+    pub fn collision_poses(&self, poses: &[Pose]) -> Vec<(&LinkCollision, Pose)> {
+        self.collisions.iter().filter_map(|c| poses.get(c.frame).map(|f| (c, f * c.origin))).collect()
     }
 
     /// Joint limits in chain order.
@@ -265,15 +266,10 @@ impl Sawyer {
     }
 
     /// The chain's node poses as [`Sawyer::frames`] orders them, without names or the grip
-    /// site: what [`Sawyer::link_collision_poses`] needs, in IK's inner loop.
+    /// site: what [`Sawyer::collision_poses`] needs, in IK's inner loop.
     pub fn frame_poses(&self, q: &Joints) -> Vec<Pose> {
         self.arm.set_joint_positions_unchecked(q);
         self.arm.update_transforms().iter().map(from_k).collect()
-    }
-
-    /// [`Sawyer::collision_poses`] from [`Sawyer::frame_poses`].
-    pub fn link_collision_poses(&self, poses: &[Pose]) -> Vec<(&LinkCollision, Pose)> {
-        self.collisions.iter().filter_map(|c| poses.get(c.frame).map(|f| (c, f * c.origin))).collect()
     }
 
     /// Grip-site pose and its geometric Jacobian at `q`.
@@ -372,7 +368,7 @@ mod collision_tests {
         // At any configuration the sphere is 10 cm along right_l5's z from the right_j5 frame.
         let q = [0.3, -0.5, 0.2, 1.2, -0.4, 0.9, 0.1];
         let j5 = arm.frames(&q).into_iter().find(|(n, _)| n == "right_j5").unwrap().1;
-        let (_, pose) = arm.collision_poses(&arm.frames(&q)).into_iter().find(|(c, _)| c.link == "right_l5").unwrap();
+        let (_, pose) = arm.collision_poses(&arm.frame_poses(&q)).into_iter().find(|(c, _)| c.link == "right_l5").unwrap();
         assert!((pose.translation.vector - (j5 * nalgebra::Point3::new(0.0, 0.0, 0.1)).coords).norm() < 1e-9);
     }
 

@@ -633,15 +633,20 @@ mod tests {
         assert!((got - (hands[0].point(HandJoint::Wrist) + moved)).norm() < 1e-5, "{got} {:?}", out.fits[0]);
     }
 
+    /// A camera looking down 50° onto a table 0.9 m away: the table's normal, the plane, the
+    /// point under the optical axis and two unit directions along the table.
+    fn table_seen_from_above() -> (nalgebra::Unit<Vector3<f64>>, Plane, Point3<f64>, Vector3<f64>, Vector3<f64>) {
+        let n = nalgebra::Unit::new_normalize(Vector3::new(0.0, -50f64.to_radians().sin(), -50f64.to_radians().cos()));
+        let centre = Point3::from(-n.into_inner() * 0.9);
+        (n, Plane { normal: n, offset: 0.9 }, centre, Vector3::x(), n.cross(&Vector3::x()))
+    }
+
     #[test]
     fn on_the_table_the_yaw_search_turns_the_object_as_the_matches_say() {
         // A camera looking down 50° onto a table 0.9 m away; the same camera in the
         // demonstration and live (the headings agree), the object turned 20° about the table
         // normal and moved 6 cm along the table.
-        let n = nalgebra::Unit::new_normalize(Vector3::new(0.0, -50f64.to_radians().sin(), -50f64.to_radians().cos()));
-        let table = Plane { normal: n, offset: 0.9 };
-        let centre = Point3::from(-n.into_inner() * 0.9);
-        let (u, v) = (Vector3::x(), n.cross(&Vector3::x()));
+        let (n, table, centre, u, v) = table_seen_from_above();
         let object: Vec<Point3<f64>> = (0..12).map(|k| centre + u * (0.03 * (k % 4) as f64 - 0.045) + v * (0.03 * (k / 4) as f64 - 0.03)).collect();
         let truth = Pose::from_parts(Translation3::from(u * 0.06), UnitQuaternion::identity())
             * Pose::from_parts(Translation3::from(centre.coords), UnitQuaternion::from_axis_angle(&n, 20f64.to_radians()))
@@ -667,10 +672,7 @@ mod tests {
     fn a_small_object_keeps_the_headings_yaw() {
         // Six keypoints within 2 cm of a can's axis, matched with a few millimetres of noise,
         // the object only moved: some turn fits the noise a little better, not by a match.
-        let n = nalgebra::Unit::new_normalize(Vector3::new(0.0, -50f64.to_radians().sin(), -50f64.to_radians().cos()));
-        let table = Plane { normal: n, offset: 0.9 };
-        let centre = Point3::from(-n.into_inner() * 0.9);
-        let (u, v) = (Vector3::x(), n.cross(&Vector3::x()));
+        let (n, table, centre, u, v) = table_seen_from_above();
         let object: Vec<Point3<f64>> = (0..6).map(|k| centre + u * (0.004 * k as f64 - 0.01) + v * (0.02 * (k % 2) as f64 - 0.01) + n.into_inner() * (0.02 * k as f64)).collect();
         let noise = [0.003, -0.002, 0.0025, -0.003, 0.001, -0.0015];
         let live: Vec<Option<Point3<f64>>> = object.iter().zip(noise).map(|(p, e)| Some(p + u * (0.08 + e) + v * (0.05 - e))).collect();
