@@ -123,7 +123,7 @@ fn recording_is_readable_and_ground_truth_matches_the_render() {
             covered += 1;
         }
         // Depth at a visible, unoccluded finger joint back-projects onto it (the finger joints
-        // sit inside phalanges under 1 cm thick; the wrist and MCPs are deeper in the hand).
+        // sit inside phalanges of 6.5–11.5 mm radius; the wrist and MCPs are deeper in the hand).
         for (idx, (j, p)) in hand.joints.iter().zip(&pix).enumerate() {
             if !FINGER_JOINTS.contains(&idx) {
                 continue;
@@ -139,7 +139,10 @@ fn recording_is_readable_and_ground_truth_matches_the_render() {
             let e = ((q[0] - j[0] as f64).powi(2) + (q[1] - j[1] as f64).powi(2) + (q[2] - j[2] as f64).powi(2)).sqrt();
             depth_n += 1;
             per_joint[idx].1 += 1;
-            if e < 0.01 {
+            // Within the thickest phalanx's radius (the thumb's, 11.5 mm) of the joint: the seen
+            // surface is the phalanx around it, a pixel-rounding off its centre (the fingers
+            // wrapped round a can are seen side-on, their samples 9–10 mm in front, 10–11 mm off).
+            if e < 0.012 {
                 depth_ok += 1;
                 per_joint[idx].0 += 1;
             }
@@ -174,7 +177,7 @@ fn recording_is_readable_and_ground_truth_matches_the_render() {
     // Depth consistency.
     assert!(depth_n > 100, "only {depth_n} unoccluded joint samples");
     let frac = depth_ok as f64 / depth_n as f64;
-    assert!(frac >= 0.95, "depth at the true joints is within 1 cm of them for only {frac:.3} of {depth_n} samples (per joint ok/n: {per_joint:?})");
+    assert!(frac >= 0.95, "depth at the true joints is within 12 mm of them for only {frac:.3} of {depth_n} samples (per joint ok/n: {per_joint:?})");
     // Device hands: close to the truth, with dropouts.
     let mean = dev_err_sum / dev_err_n.max(1) as f64;
     assert!(dev_err_n > 0 && mean < 0.03 && dev_max < 0.10, "device hand error mean {mean} m, max {dev_max} m");

@@ -81,6 +81,9 @@ pub const PHALANGES: [(usize, usize); 15] =
 /// Palm half thickness (m): the palm's surface is this far along +z from the palm plane.
 pub const PALM_HALF_THICKNESS: f64 = 0.014;
 
+/// The thumb's proximal and distal phalanges, by their end joints (MediaPipe indices).
+pub const THUMB_PHALANGES: [usize; 2] = [3, 4];
+
 fn rot(axis: &Vector3<f64>, angle: f64) -> Rotation3<f64> {
     Rotation3::from_axis_angle(&Unit::new_normalize(*axis), angle)
 }
@@ -160,18 +163,8 @@ impl HandSkeleton {
     /// around an object instead of a fixed hand shape.
     pub fn close_on(&self, from: &HandArticulation, sdf: &dyn Fn(&Point3<f64>) -> f64) -> HandArticulation {
         let fist = HandArticulation::fist();
-        let touches = |a: &HandArticulation, chain: &[usize]| {
-            let j = self.joints(a);
-            // Every phalanx in the chains below hangs off the joint before it (MediaPipe order).
-            chain.iter().any(|&c| {
-                // Sample along the phalanx axis; it touches where the surface is within its radius.
-                (0..=4).any(|s| {
-                    let t = s as f64 / 4.0;
-                    let q = j[c - 1] + (j[c] - j[c - 1]) * t;
-                    sdf(&q) < self.radius_to(c)
-                })
-            })
-        };
+        // It touches where a phalanx comes within its radius of the surface.
+        let touches = |a: &HandArticulation, chain: &[usize]| self.clearance(a, sdf, chain) < 0.0;
         let mut out = *from;
         for f in 0..4 {
             let chain = [6 + 4 * f, 7 + 4 * f, 8 + 4 * f];
@@ -195,12 +188,46 @@ impl HandSkeleton {
             let mut b = a;
             b.thumb_opposition = from.thumb_opposition + (0.85 - from.thumb_opposition).max(0.0) * s;
             b.thumb_flex = from.thumb_flex + (0.7 - from.thumb_flex).max(0.0) * s;
-            if touches(&b, &[3, 4]) {
+            if touches(&b, &THUMB_PHALANGES) {
                 break;
             }
             a = b;
         }
         a
+    }
+
+    /// How far the phalanges ending at `chain`'s joints stay outside the surface given by `sdf`
+    /// (m; negative: sunk into it), sampled along each phalanx (each hangs off the joint before
+    /// its end joint, MediaPipe order).
+    pub fn clearance(&self, a: &HandArticulation, sdf: &dyn Fn(&Point3<f64>) -> f64, chain: &[usize]) -> f64 {
+        let j = self.joints(a);
+        chain
+            .iter()
+            .flat_map(|&c| (0..=4).map(move |s| (c, s as f64 / 4.0)))
+            .map(|(c, t)| sdf(&(j[c - 1] + (j[c] - j[c - 1]) * t)) - self.radius_to(c))
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// Oppose the thumb across an object: of the thumb postures (opposition 0.3–1, flexion
+    /// −0.3–0.8) whose proximal and distal phalanges rest on the surface given by `sdf` (within
+    /// 3 mm of touching, at most 3 mm into it), the one whose tip lies nearest `target`, e.g.
+    /// the point across the object from the index tip. `None` when no posture touches it.
+    pub fn oppose_thumb(&self, a: &HandArticulation, sdf: &dyn Fn(&Point3<f64>) -> f64, target: &Point3<f64>) -> Option<HandArticulation> {
+        let clearance = |b: &HandArticulation| self.clearance(b, sdf, &THUMB_PHALANGES);
+        let mut best: Option<(f64, HandArticulation)> = None;
+        for oi in 0..=28 {
+            for fi in 0..=44 {
+                let b = HandArticulation { thumb_opposition: 0.3 + 0.025 * oi as f64, thumb_flex: -0.3 + 0.025 * fi as f64, ..*a };
+                if !(-0.003..=0.003).contains(&clearance(&b)) {
+                    continue;
+                }
+                let d = (self.joints(&b)[4] - target).norm();
+                if best.as_ref().is_none_or(|(e, _)| d < *e) {
+                    best = Some((d, b));
+                }
+            }
+        }
+        best.map(|(_, b)| b)
     }
 }
 

@@ -284,7 +284,69 @@ pub fn in_view(joints: &[Point3<f64>; NUM_JOINTS], k: &rpx_core::camera::CameraI
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::human::script::SceneFacts;
+    use crate::human::script::{HandKey, SceneFacts};
+
+    /// A can or bottle is held the way the paper's grasp mapping reads a hand (FACTS.md "Hand →
+    /// gripper"): thumb tip and index tip across the object from each other near level, the
+    /// knuckles above and beside it (the gripper's base comes from there), the hand opened
+    /// wider on the reach than on the object (what the describer takes for a grip), and no
+    /// finger sunk into it.
+    #[test]
+    fn side_grasps_straddle_the_object_with_thumb_and_index() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let arm = ArmGeometry::adult(1.0);
+        let look = Appearance { skin: [0.8, 0.6, 0.5], sleeve: [0.2, 0.2, 0.6], bare_forearm: false };
+        let room = RoomStyle::sample(0, &mut rng);
+        let mut bad = Vec::new();
+        for (n, kind) in [TaskKind::GraspCan, TaskKind::GraspBeer].into_iter().cycle().take(16).enumerate() {
+            let scale = [0.9, 1.0, 1.1, 0.95][n % 4];
+            let person = Person { skeleton: HandSkeleton::adult(scale), chest_height: 1.25, camera_pitch: 0.75, step_hz: 1.8 };
+            let task = TaskInstance::new(kind, n as u64);
+            let timing = Timing::sample(kind, &mut rng);
+            let (xml, cells) = demo_mjcf(&task, &room, "", &person.skeleton, &arm, &look, [64, 48]).unwrap();
+            let w = DemoWorld::new(&xml, &cells, person.skeleton.clone(), arm.clone()).unwrap();
+            let facts = w.facts();
+            let script = plan(&task, &facts, &person, &timing, &mut rng).unwrap();
+            let name = task.object_body();
+            let (_, obj) = facts.body(name).unwrap();
+            let [r, h, _] = facts.geom_size(&format!("{name}_geom")).unwrap();
+            let (c, z) = (Point3::from(obj.translation.vector), obj.rotation * Vector3::z());
+            // Keys: rest, rest, pre-contact, contact (the reach's shape), closed, ...
+            let world = |k: &HandKey| person.skeleton.joints(&k.art).map(|p| k.pose * p);
+            let (reach, held) = (world(&script.hand[3]), world(&script.hand[4]));
+            let depth = |pose: &[Point3<f64>; 21]| {
+                (1..21)
+                    .map(|i| {
+                        let d = pose[i] - c;
+                        let rad = (d - z * z.dot(&d)).norm() - r;
+                        let ax = d.dot(&z).abs() - h;
+                        (i, Vector3::new(rad.max(0.0), ax.max(0.0), 0.0).norm() + rad.max(ax).min(0.0) - person.skeleton.radius_to(i))
+                    })
+                    .fold((0, f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a })
+            };
+            let (thumb, index) = (held[4], held[8]);
+            let mid = nalgebra::center(&thumb, &index);
+            let radial = |p: &Point3<f64>| (p - c) - z * z.dot(&(p - c));
+            let off_axis = radial(&mid).norm();
+            let tips = index - thumb;
+            let tilt = (tips.dot(&z).abs() / tips.norm()).asin().to_degrees();
+            let knuckles = nalgebra::center(&held[5], &held[3]) - mid;
+            let base = (knuckles - tips * tips.dot(&knuckles) / tips.norm_squared()).normalize();
+            let from_above = base.dot(&z).asin().to_degrees();
+            let (open, shut) = ((reach[4] - reach[8]).norm(), tips.norm());
+            let (deepest, sunk) = depth(&held);
+            let (_, reach_sunk) = depth(&reach);
+            let height = (mid - c).dot(&z) + h;
+            let what = format!("{kind} #{n} (hand ×{scale}): tips' midpoint {:.1} cm off the axis, {:.1} cm up the {:.1} cm object, tilt {tilt:.0}°, knuckles {from_above:.0}° above level, aperture {:.1} → {:.1} cm, deepest joint ({deepest}) {:.1} mm into the object ({:.1} mm on the reach)", off_axis * 100.0, height * 100.0, 2.0 * h * 100.0, open * 100.0, shut * 100.0, -sunk * 1000.0, -reach_sunk * 1000.0);
+            eprintln!("{what}");
+            // The describer's grip: the aperture closes by ≥ 2 cm and ≥ 25% of its widest.
+            let ok = off_axis < 0.02 && tilt < 20.0 && from_above > 15.0 && open - shut >= 0.02_f64.max(0.25 * open) && sunk > -0.004 && reach_sunk > -0.004;
+            if !ok {
+                bad.push(what);
+            }
+        }
+        assert!(bad.is_empty(), "{}", bad.join("\n"));
+    }
 
     /// Every task's choreography really does the task to the scene: objects lifted, lid opened,
     /// door closed, rack pushed in, button pressed, marker wiped (kinematics only, no render).

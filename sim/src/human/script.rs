@@ -11,7 +11,7 @@ use nalgebra::{Isometry3, Matrix3, Point2, Point3, Rotation3, Translation3, Unit
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::hand::{HandArticulation, HandSkeleton, PALM_HALF_THICKNESS};
+use super::hand::{HandArticulation, HandSkeleton, PALM_HALF_THICKNESS, THUMB_PHALANGES};
 use super::motion::{interpolate, min_jerk_between, BodyMotion};
 use super::room::{FLOOR_Z, ROOM_HALF_Y, ROOM_X};
 use crate::scene::TABLE_TOP_Z;
@@ -91,6 +91,13 @@ pub struct Script {
     pub wipe_cells: Vec<[f64; 3]>,
     pub duration: f64,
 }
+
+/// Roll of the palm from facing sideways towards facing down in a side grasp of a can or bottle
+/// (rad), and the grip height as a fraction of the object's half height about its centre.
+pub const ROLL_MIN: f64 = 0.25;
+pub const ROLL_MAX: f64 = 0.6;
+pub const GRIP_LOW: f64 = -0.35;
+pub const GRIP_HIGH: f64 = 0.05;
 
 /// A hand orientation from its finger direction `y` and a palm-normal hint `z`.
 pub fn hand_frame(y: Vector3<f64>, z_hint: Vector3<f64>) -> UnitQuaternion<f64> {
@@ -232,24 +239,46 @@ pub fn plan(task: &TaskInstance, facts: &dyn SceneFacts, person: &Person, timing
             let size = facts.geom_size(&format!("{name}_geom"))?;
             let (r, h) = (size[0], size[1]);
             let c = obj.translation.vector;
-            // Side power grasp: fingers along the reach, palm towards the can, thumb up.
+            // Side grasp: fingers along the reach and curled round the far side, palm towards
+            // the can, the thumb opposed round the near side (a cylindrical grip held with the
+            // fingers: thumb and index tips straddle the can), the palm rolled down a little
+            // (the hand comes from above the table).
             let y = (a - up * 0.15).normalize();
-            let rot = hand_frame(y, left);
-            let gh = rng.random_range(-0.2..0.25) * h;
-            let axis_local = Point3::new(0.0, 0.072 * s.scale(), PALM_HALF_THICKNESS + r + 0.004);
-            let grasp = place(&axis_local, &(c + up * gh), rot);
-            let pre = at(grasp.translation.vector - rot * Vector3::z() * pre_back - a * 0.04 + up * pre_up, rot);
-            let hand_axis = grasp.inverse() * nalgebra::Unit::new_normalize(obj.rotation * Vector3::z()).into_inner();
-            let centre = grasp.inverse() * Point3::from(c);
-            let sdf = move |p: &Point3<f64>| {
-                let d = p - centre;
-                let along = d.dot(&hand_axis);
-                (d - hand_axis * along).norm() - r
+            let roll: f64 = rng.random_range(ROLL_MIN..ROLL_MAX);
+            let rot = hand_frame(y, left * roll.cos() - up * roll.sin());
+            let gh = rng.random_range(GRIP_LOW..GRIP_HIGH) * h;
+            // The rolled palm meets the upright can at a slant: its edge must still clear it.
+            let off = (PALM_HALF_THICKNESS + 0.004 + r) / roll.cos() + 0.035 * roll.tan();
+            let hand_axis = rot.inverse() * (obj.rotation * Vector3::z());
+            // Reached for with the hand wide open, the thumb opposed, wider than the can (a
+            // person's grip aperture peaks a few centimetres over the object's size); the fingers
+            // close round it, then the thumb comes to rest across from the index tip. A hand too
+            // small for the thumb to reach round holds the can further out along its fingers.
+            let wide = HandArticulation { mcp: [-0.15; 4], pip: [0.0; 4], thumb_opposition: 1.0, thumb_flex: 0.6 };
+            let grip = |out: f64| {
+                let axis_local = Point3::new(0.0, 0.11 * s.scale() + out, off);
+                let grasp = place(&axis_local, &(c + up * gh), rot);
+                let centre = grasp.inverse() * Point3::from(c);
+                let sdf = move |p: &Point3<f64>| {
+                    let d = p - centre;
+                    let along = d.dot(&hand_axis);
+                    let (radial, axial) = ((d - hand_axis * along).norm() - r, along.abs() - h);
+                    Vector3::new(radial.max(0.0), axial.max(0.0), 0.0).norm() + radial.max(axial).min(0.0)
+                };
+                let fingers = s.close_on(&wide, &sdf);
+                let tip = s.joints(&fingers)[8];
+                let across = centre + hand_axis * 2.0 * hand_axis.dot(&(tip - centre)) - (tip - centre);
+                // The open thumb arrives clear of the can (swung further back where needed).
+                let reach = (0..=8).map(|k| HandArticulation { thumb_flex: wide.thumb_flex + 0.05 * k as f64, ..wide }).find(|r| s.clearance(r, &sdf, &THUMB_PHALANGES) > 0.0).unwrap_or(wide);
+                s.oppose_thumb(&fingers, &sdf, &across).map(|closed| (grasp, reach, closed))
             };
-            let closed = s.close_on(&open, &sdf);
+            let (grasp, reach, closed) = (0..=8)
+                .find_map(|k| grip(0.005 * k as f64))
+                .ok_or_else(|| SimError::Task { task: task.kind.name().into(), msg: format!("no thumb posture of this hand rests on the {name} across from the index tip") })?;
+            let pre = at(grasp.translation.vector - rot * Vector3::z() * pre_back - a * 0.04 + up * pre_up, rot);
             let lift = at(grasp.translation.vector + up * rng.random_range(0.12..0.18) - a * 0.05, grasp.rotation);
-            keys.push(k(t_pre, Anchor::World, pre, open));
-            keys.push(k(t_contact, Anchor::World, grasp, open));
+            keys.push(k(t_pre, Anchor::World, pre, reach));
+            keys.push(k(t_contact, Anchor::World, grasp, reach));
             keys.push(k(t_closed, Anchor::World, grasp, closed));
             keys.push(k(t_done, Anchor::World, lift, closed));
             carry = Some(Carry { from: t_contact + 0.6 * t.close, qadr: facts.qadr(&format!("{name}_free"))?, hand_to_obj: grasp.inverse() * obj });
