@@ -320,6 +320,53 @@ pub fn densify_gripper_path(poses: &[GripperPose], max_step_m: f64, max_step_rad
     out
 }
 
+/// Turn a grasp about its approach axis until its closing axis is level (across `up`, the table
+/// normal), where that takes a turn of at most `max_tilt` (rad); returns the turn (rad), `None`
+/// when nothing was turned (no closed pose, a larger turn, or an approach straight down, under
+/// which every closing axis is level). Every pose turns alike (its position kept). An addition to
+/// the paper's mapping: a person's thumb rests a little above or below the index tip on an
+/// upright can (14–19° in `rpx-sim`'s grasps), and the pads closing at that slant hold it
+/// by contact normals that do not face each other; lifted, it turned in the pads and fell.
+pub fn level_jaws(poses: &mut [GripperPose], up: &Vector3<f64>, max_tilt: f64) -> Option<f64> {
+    let grasp = poses.iter().find(|g| g.opening < 0.5)?.pose;
+    let (approach, closing) = (grasp.rotation * Vector3::z(), grasp.rotation * Vector3::y());
+    let level = up.cross(&approach).try_normalize(1e-3)?;
+    let level = if level.dot(&closing) < 0.0 { -level } else { level };
+    let turn = closing.cross(&level).dot(&approach).atan2(closing.dot(&level));
+    if turn.abs() > max_tilt || turn.abs() < 1e-9 {
+        return None;
+    }
+    let r = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(approach), turn);
+    for g in poses.iter_mut() {
+        g.pose.rotation = r * g.pose.rotation;
+    }
+    Some(turn)
+}
+
+/// Replace a grasp's reach by the robot's own approach: drop the poses before the first closed
+/// one and start instead `standoff` back along that pose's approach axis, open, then at the
+/// grasp pose, open, before it closes. Returns how many poses went. A person's hand arrives
+/// opened wider than the 2F-85 can open (14–16 cm between the tips for a 6.6 cm can, against an
+/// 85 mm stroke) along a path that curls round the object, here from 10 cm beside the can at
+/// its own height; jaws that follow it meet the object side-on before they close. Straight in,
+/// as robot picks are made, the open jaws pass either side of it.
+/// "Straight in" keeps each jaw's position across `up` (the table normal) along the closing
+/// axis: where the closing axis is tilted out of level and the approach comes from above, the
+/// approach axis itself has a sideways part that would sweep a jaw across the object's top;
+/// that part is left out. A path that never closes is left whole.
+pub fn approach_along_axis(poses: &mut Vec<GripperPose>, standoff: f64, up: &Vector3<f64>) -> usize {
+    let Some(first) = poses.iter().position(|g| g.opening < 0.5) else { return 0 };
+    let grasp = GripperPose { opening: 1.0, ..poses[first] };
+    let approach = grasp.pose.rotation * Vector3::z();
+    let closing = grasp.pose.rotation * Vector3::y();
+    let sideways = (closing - up * up.dot(&closing)).try_normalize(1e-6);
+    let direction = sideways.and_then(|s| (approach - s * s.dot(&approach)).try_normalize(1e-6)).unwrap_or(approach);
+    let mut start = grasp;
+    start.pose.translation.vector -= direction * standoff;
+    poses.splice(..first, [start, grasp]);
+    first
+}
+
 /// End a grasp at the top of its lift: drop the poses after the highest one (along `up`)
 /// that follows the first closed pose, and return how many went. A person who picks something up
 /// carries it away and lowers it, out of the chest camera's view below the table's edge; the
@@ -669,7 +716,56 @@ mod tests {
         // Never closed: untouched.
         let mut open = vec![at(0.3, 1.0), at(0.05, 1.0)];
         assert_eq!(end_at_lift_apex(&mut open, &Vector3::z()), 0);
+    }
+
+    #[test]
+    fn a_slanted_grasp_is_levelled_about_its_approach() {
+        // Approach 40° down along +x, the closing axis slanted 15° out of level.
+        let approach = Vector3::new(40f64.to_radians().cos(), 0.0, -40f64.to_radians().sin());
+        let level = Vector3::y();
+        let slant = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(approach), 15f64.to_radians()) * level;
+        let frame = |y: Vector3<f64>, z: Vector3<f64>| UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[y.cross(&z), y, z])));
+        let g = |opening: f64| GripperPose { pose: Pose::from_parts(Translation3::new(0.5, 0.1, 0.1), frame(slant, approach)), opening };
+        let mut p = vec![g(1.0), g(0.0), g(0.0)];
+        let turn = level_jaws(&mut p, &Vector3::z(), 30f64.to_radians()).unwrap();
+        assert!((turn.abs() - 15f64.to_radians()).abs() < 1e-9, "{turn}");
+        for q in &p {
+            assert!((q.pose.rotation * Vector3::y()).z.abs() < 1e-9 && ((q.pose.rotation * Vector3::z()) - approach).norm() < 1e-9);
+            assert_eq!(q.pose.translation, g(0.0).pose.translation);
+        }
+        // A larger turn than the limit asks, or an approach straight down: left as it is.
+        let mut steep = vec![g(0.0)];
+        assert_eq!(level_jaws(&mut steep, &Vector3::z(), 10f64.to_radians()), None);
+        let mut down = vec![GripperPose { pose: Pose::from_parts(Translation3::identity(), frame(slant, -Vector3::z())), opening: 0.0 }];
+        assert_eq!(level_jaws(&mut down, &Vector3::z(), 30f64.to_radians()), None);
+    }
+
+    #[test]
+    fn a_grasp_is_approached_straight_along_its_axis() {
+        // A reach that sweeps in sideways, then closes at the origin pointing down (+z of the
+        // gripper = −z of the world) and lifts.
+        let down = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+        let at = |x: f64, z: f64, opening: f64| GripperPose { pose: Pose::from_parts(Translation3::new(x, 0.0, z), down), opening };
+        let mut p = vec![at(-0.2, 0.0, 1.0), at(-0.1, 0.01, 1.0), at(-0.02, 0.0, 1.0), at(0.0, 0.0, 0.0), at(0.0, 0.1, 0.0)];
+        assert_eq!(approach_along_axis(&mut p, 0.08, &Vector3::z()), 3);
+        let z: Vec<f64> = p.iter().map(|g| g.pose.translation.z).collect();
+        let x: Vec<f64> = p.iter().map(|g| g.pose.translation.x).collect();
+        assert_eq!(p.iter().map(|g| g.opening).collect::<Vec<_>>(), vec![1.0, 1.0, 0.0, 0.0]);
+        assert!((z[0] - 0.08).abs() < 1e-12 && z[1].abs() < 1e-12 && x[..3].iter().all(|x| x.abs() < 1e-12), "{x:?} {z:?}");
+        // Never closed: left whole.
+        let mut open = vec![at(0.0, 0.0, 1.0), at(0.1, 0.0, 1.0)];
+        assert_eq!(approach_along_axis(&mut open, 0.08, &Vector3::z()), 0);
         assert_eq!(open.len(), 2);
+        // The closing axis tilted 14° out of level, the approach 40° down: the approach keeps
+        // each jaw's sideways place (no part along the level closing direction).
+        let r = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -50f64.to_radians()) * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::PI);
+        let tilt = r * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 14f64.to_radians());
+        let mut tilted = vec![GripperPose { pose: Pose::from_parts(Translation3::identity(), tilt), opening: 0.0 }];
+        approach_along_axis(&mut tilted, 0.08, &Vector3::z());
+        let back = tilted[0].pose.translation.vector;
+        let level_closing = { let c = tilt * Vector3::y(); (c - Vector3::z() * c.z).normalize() };
+        assert!((back.norm() - 0.08).abs() < 1e-9 && back.dot(&level_closing).abs() < 1e-9, "{back:?}");
+        assert!(back.z > 0.0, "from above: {back:?}");
     }
 
     #[test]

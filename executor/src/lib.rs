@@ -7,7 +7,8 @@
 //!   their matches in the live frame, lifted to 3D (Λ, K_live).
 //! - [`imitate`]: in-context imitation → hand trajectory in the live camera frame
 //!   ([`imitate::geometric`], or [`imitate::kat`]: KAT prompts to an OpenAI-compatible LLM).
-//! - [`gripper`]: hand joints → Robotiq 2F-85 poses (grasp / press / push).
+//! - [`gripper`]: hand joints → Robotiq 2F-85 poses (grasp / press / push); [`grasp_centring`]
+//!   centres a grasp's jaws on the object the live depth shows between them.
 //! - [`sawyer`], [`plan`]: the arm's kinematics, IK along the path, time parameterisation.
 //! - [`safety`]: joint limits, workspace, table plane, joint jumps, speed and acceleration —
 //!   any violation stops the plan before anything moves.
@@ -31,6 +32,7 @@
 
 pub mod backend;
 pub mod calibration;
+pub mod grasp_centring;
 pub mod gripper;
 pub mod imitate;
 pub mod keypoints;

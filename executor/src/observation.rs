@@ -123,12 +123,10 @@ impl Observation {
         Self::new(path.display().to_string(), rgb, depth_m, frame.intrinsics, camera_to_base)
     }
 
-    /// The table top in the robot base frame, normal up: a RANSAC plane through the depth
-    /// points whose normal is within `max_tilt` of the base's +z.
-    pub fn table_plane(&self, params: &TableParams) -> Result<Plane, ObservationError> {
-        let no = |msg: String| ObservationError::NoTable { source_name: self.source.clone(), msg };
+    /// The depth points in the robot base frame, every `stride`-th pixel in each direction.
+    pub fn points_in_base(&self, stride: usize) -> Vec<Point3<f64>> {
         let (w, h) = (self.intrinsics.width as usize, self.intrinsics.height as usize);
-        let stride = params.stride.max(1);
+        let stride = stride.max(1);
         let mut pts = Vec::new();
         for y in (0..h).step_by(stride) {
             for x in (0..w).step_by(stride) {
@@ -139,6 +137,14 @@ impl Observation {
                 }
             }
         }
+        pts
+    }
+
+    /// The table top in the robot base frame, normal up: a RANSAC plane through the depth
+    /// points whose normal is within `max_tilt` of the base's +z.
+    pub fn table_plane(&self, params: &TableParams) -> Result<Plane, ObservationError> {
+        let no = |msg: String| ObservationError::NoTable { source_name: self.source.clone(), msg };
+        let pts = self.points_in_base(params.stride);
         // Only near-horizontal planes count: drop points whose local normal is unknown by
         // fitting repeatedly and rejecting tilted consensus sets.
         let mut remaining = pts;

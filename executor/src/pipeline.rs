@@ -9,7 +9,13 @@
 //! Order: the live frame is described first (DINO at the index's input size), because
 //! retrieval ranks the command primitive's clips by how well they match it
 //! ([`crate::retrieve`]); the demonstrations are imitated on the live table
-//! ([`geometric::imitate_on_tables`]); the gripper trajectory takes the half-turn-equivalent
+//! ([`geometric::imitate_on_tables`]); a grasp closes where the hand's tip gap narrows
+//! ([`closure`]), and a pick-up is adapted to the 2F-85 — additions to the paper's mapping,
+//! each printed in the gripper step: tilted to come down at least `pick_min_steepness` below
+//! level ([`crate::gripper::tilt_up`]), its jaws levelled ([`crate::gripper::level_jaws`]) and
+//! centred on the object the live depth shows under them ([`crate::grasp_centring`]), its reach
+//! replaced by a straight approach from `grasp_standoff` back
+//! ([`crate::gripper::approach_along_axis`]); the gripper trajectory takes the half-turn-equivalent
 //! orientation nearer the wrist ([`crate::gripper::nearer_half_turn`]), wiping points the
 //! fingers down onto the palm's middle ([`crate::gripper::point_down`],
 //! [`crate::gripper::palm_centre`]), grasps end at the top of their lift
@@ -32,12 +38,18 @@
 //! Measured (`rpx-eval quick` seed 1, 4 tasks × 2 scene seeds, Table 1, at 1c9a8f7 with DINO
 //! keys): the link margin, the clearance, the branch choice and the tilts took the geometric
 //! imitator from 1/8 to 2/8 (the first closed microwave from a compiled index) and the aligned
-//! upper bound from 4/8 to 5/8; plans that were refused now run, and the grasps that run miss
-//! the can.
+//! upper bound from 4/8 to 5/8. The grasps then missed the can; with the gripper frame's
+//! closing axis corrected (it was a quarter turn off, `rpx_executor::sawyer`) and the pick-up
+//! adaptations above, an index compiled from synthetic human video (3 can demos) lifts and
+//! holds the can in 10 of 10 scenes (seeds 0–9; `rpx-eval quick --tasks grasp_can
+//! --demos-per-task 3 --episodes 10 --configs geometric` at 878b755).
 //!
 //! Gripper open/close: a person's grip width is not the 2F-85's command (the object stops the
-//! fingers), so for grasps the mapped opening is split at the midpoint of its range over the
-//! trajectory: narrower is "closed". Press and push keep the gripper closed. Where the command
+//! fingers), so for grasps the hand's index-tip–thumb-tip gap is split at the midpoint of its
+//! range over the trajectory: narrower is "closed". The gap itself, not the mapped opening: a
+//! hand that holds a can between its tips keeps them about 8–9 cm apart, wider than the
+//! 2F-85's 85 mm stroke, so the opening (clipped to the stroke) would not change at all. Press
+//! and push keep the gripper closed. Where the command
 //! changes the arm stops for `dwell_s` while the gripper moves.
 //!
 //! ```no_run
@@ -55,7 +67,7 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 use rpx_core::geometry::{Plane, Pose};
-use rpx_core::hand::{HandPose, Handedness};
+use rpx_core::hand::{HandJoint, HandPose, Handedness};
 use rpx_core::index::Index;
 use rpx_models::dino::{DinoConfig, DinoDescriptor, InputSize};
 use rpx_models::registry::Registry;
@@ -143,6 +155,28 @@ pub struct Config {
     pub wipe_scrub_wavelength: f64,
     /// Height of the rise from the start and of the pre-approach pose above the first pose, m.
     pub approach_height: f64,
+    /// A grasp starts this far back along the gripper's approach axis and goes straight in
+    /// ([`crate::gripper::approach_along_axis`]), m.
+    pub grasp_standoff: f64,
+    /// Centre a grasp's jaws on the object the live depth shows between them
+    /// ([`crate::grasp_centring`]; an addition to the paper's mapping).
+    pub centre_grasps: bool,
+    /// Level a grasp's closing axis about its approach where that takes a turn of at most
+    /// `level_max_tilt` rad ([`crate::gripper::level_jaws`]; an addition to the paper's mapping).
+    /// 45°: a closing axis 21° out of level under an approach 40° down needs a 32° turn.
+    pub level_grasps: bool,
+    pub level_max_tilt: f64,
+    /// A pick-up (primitive grasp) is tilted about its closing axis, fingertips kept
+    /// ([`crate::gripper::tilt_up`]), to approach at least this far below level (rad; `None`:
+    /// as demonstrated). Over the same 8 can scenes from two compiled indexes (`rpx-exec
+    /// --backend sim --scene grasp_can` on the index `rpx-eval quick --seed 1` builds, scenes
+    /// 0–4, and on one of `--tasks grasp_can --demos-per-task 3`, scenes 0, 3, 5) the demonstrated
+    /// 40–50° lifted and held the can in 3, 70° and 80° in 6, and 80° after levelling the jaws
+    /// (a closing axis out of level caps how steep the turn about it gets) in 7: the eighth fit
+    /// lay 28 cm off the can. An addition to the paper's mapping; the lids of `open` are left
+    /// as demonstrated.
+    pub pick_min_steepness: Option<f64>,
+    pub centring: crate::grasp_centring::CentringParams,
 }
 
 impl Default for Config {
@@ -175,6 +209,12 @@ impl Default for Config {
             wipe_scrub_amplitude: 0.02,
             wipe_scrub_wavelength: 0.04,
             approach_height: 0.20,
+            grasp_standoff: 0.08,
+            centre_grasps: true,
+            level_grasps: true,
+            level_max_tilt: 45f64.to_radians(),
+            pick_min_steepness: Some(80f64.to_radians()),
+            centring: Default::default(),
         }
     }
 }
@@ -461,7 +501,8 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
             g.pose.translation.vector = crate::gripper::palm_centre(h).coords;
         }
     }
-    let closed = closure(&mapped, interaction);
+    let gaps: Vec<f64> = imitation.hands.iter().map(|h| (h.point(HandJoint::IndexTip) - h.point(HandJoint::ThumbTip)).norm()).collect();
+    let closed = closure(&gaps, interaction);
     let mut in_base: Vec<GripperPose> = mapped
         .iter()
         .zip(&closed)
@@ -473,6 +514,11 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
     if interaction == Interaction::Grasp {
         trimmed_end += crate::gripper::end_at_lift_apex(&mut in_base, &table.normal.into_inner());
     }
+    // A grasp's jaws levelled, a pick-up steepened, the jaws centred on the live depth
+    // (adapt_grasp; additions to the paper's mapping).
+    let mut in_base = in_base;
+    let pick = matches!(retrieval.primitive.as_deref(), Some("grasp") | Some("pick") | Some("pick up") | Some("lift"));
+    let adapted = if interaction == Interaction::Grasp { adapt_grasp(&mut in_base, obs, &table, cfg, pick) } else { String::new() };
     let robot = models.robot();
     let in_base = if wipe { crate::gripper::point_down(&in_base, &table.normal.into_inner(), crate::safety::CLOSED_FINGERTIP_REACH_M) } else { in_base };
     // The 2F-85 is symmetric under a half turn about its approach axis: take the equivalent
@@ -483,6 +529,9 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
     // right_j5 below a low horizontal gripper, onto the table), it is planned instead.
     let other: Vec<GripperPose> = nearer.iter().map(crate::gripper::half_turn).collect();
     let plan_poses = |mut in_base: Vec<GripperPose>, variant: &str, timer: &mut Timer| -> Result<(Vec<GripperPose>, Vec<Joints>, Vec<f64>, f64), ExecError> {
+        // A grasp is approached straight along the gripper's axis (gripper::approach_along_axis);
+        // after the variant's turn or tilt, so that the approach follows the axis it grasps with.
+        let reach = if interaction == Interaction::Grasp { crate::gripper::approach_along_axis(&mut in_base, cfg.grasp_standoff, &table.normal.into_inner()) } else { 0 };
         // The trajectory sits on the live table (see safety::fit_to_table): raised when the
         // demonstrations went under it, and for wiping (contact along the table) snapped onto it.
         let margin = cfg.table_margin.unwrap_or(if interaction == Interaction::Grasp { 0.02 } else { 0.005 });
@@ -504,8 +553,9 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
         timer.done(
             "gripper",
             format!(
-                "{interaction:?}: {} poses ({trimmed_start} at the start and {trimmed_end} at the end under the table dropped) → {} waypoints{}; approach {steep_min:.0}° to {steep_max:.0}° below level; lowest point {:.3} m above the table, moved {:+.3} m{}, {clamped} poses laid onto it",
+                "{interaction:?}: {} poses ({trimmed_start} at the start and {trimmed_end} at the end under the table dropped{}) → {} waypoints{}; approach {steep_min:.0}° to {steep_max:.0}° below level; lowest point {:.3} m above the table, moved {:+.3} m{}, {clamped} poses laid onto it",
                 in_base.len(),
+                if reach > 0 { format!("; the reach's {reach} replaced by a {:.2} m straight approach along the gripper's axis{adapted}", cfg.grasp_standoff) } else { adapted.clone() },
                 dense.len(),
                 variant,
                 table_fit.lowest_before_m,
@@ -633,19 +683,52 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
     })
 }
 
-/// Gripper command per pose: 1 closed, 0 open (see the module docs).
-pub fn closure(mapped: &[GripperPose], interaction: Interaction) -> Vec<f64> {
-    if interaction != Interaction::Grasp {
-        return vec![1.0; mapped.len()];
+/// A grasp adapted to the 2F-85, in this order (module docs; each step off in `cfg` leaves the
+/// poses as they are): the jaws levelled about the approach ([`crate::gripper::level_jaws`])
+/// first, because a closing axis out of level caps how steep a turn about it can make the
+/// approach; then, for a pick-up, the approach steepened about that axis
+/// ([`crate::gripper::tilt_up`], fingertips kept; see [`Config::pick_min_steepness`]); then the
+/// jaws centred on the object the live depth shows under them ([`crate::grasp_centring`]).
+/// Returns what was done, for the gripper step's line.
+fn adapt_grasp(poses: &mut Vec<GripperPose>, obs: &Observation, table: &Plane, cfg: &Config, pick: bool) -> String {
+    let up = table.normal.into_inner();
+    let mut note = String::new();
+    if let Some(t) = cfg.level_grasps.then(|| crate::gripper::level_jaws(poses, &up, cfg.level_max_tilt)).flatten() {
+        note += &format!("; jaws levelled ({:+.0}° about the approach)", t.to_degrees());
     }
-    let (lo, hi) = mapped.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), g| (lo.min(g.opening), hi.max(g.opening)));
+    if let Some(steepness) = cfg.pick_min_steepness.filter(|_| pick) {
+        let tilted = crate::gripper::tilt_up(poses, &up, steepness);
+        if tilted.iter().zip(poses.iter()).any(|(a, b)| a.pose.rotation != b.pose.rotation) {
+            note += &format!("; tilted to come down at least {:.0}° below level", steepness.to_degrees());
+        }
+        *poses = tilted;
+    }
+    if cfg.centre_grasps {
+        let stride = (obs.intrinsics.width as usize / 320).max(1);
+        let camera = nalgebra::Point3::from(obs.camera_to_base.translation.vector);
+        note += &match crate::grasp_centring::centre_grasp(poses, &obs.points_in_base(stride), &camera, table, &cfg.centring) {
+            Some(c) if c.exceeded => format!("; jaws not centred: the object's middle is more than {:.3} m from the grip site ({} points)", cfg.centring.max_shift, c.points),
+            Some(c) => format!("; jaws centred on {} object points ({:.3} m wide across the view), moved {:.3} m ({:+.3} m along the closing axis)", c.points, c.width_m, c.moved_m, c.shift_m),
+            None => "; jaws not centred: no object points under the grasp".into(),
+        };
+    }
+    note
+}
+
+/// Gripper command per pose from the hand's index-tip–thumb-tip gap at each (m): 1 closed, 0
+/// open (see the module docs).
+pub fn closure(gaps: &[f64], interaction: Interaction) -> Vec<f64> {
+    if interaction != Interaction::Grasp {
+        return vec![1.0; gaps.len()];
+    }
+    let (lo, hi) = gaps.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &g| (lo.min(g), hi.max(g)));
     // Less than 1 cm of grip-width change: the hand never grasped; keep the gripper open.
     let range = hi - lo;
-    if !range.is_finite() || range <= 0.01 / crate::gripper::STROKE_M {
-        return vec![0.0; mapped.len()];
+    if !range.is_finite() || range <= 0.01 {
+        return vec![0.0; gaps.len()];
     }
     let mid = 0.5 * (lo + hi);
-    mapped.iter().map(|g| if g.opening < mid { 1.0 } else { 0.0 }).collect()
+    gaps.iter().map(|&g| if g < mid { 1.0 } else { 0.0 }).collect()
 }
 
 /// The grip site's straight line (SLERP for its orientation) from joints `from` to pose `to`,
@@ -706,10 +789,6 @@ fn timed_plan(command: &str, interaction: Interaction, joints: &[Joints], closed
 mod tests {
     use super::*;
 
-    fn g(opening: f64) -> GripperPose {
-        GripperPose { pose: Pose::identity(), opening }
-    }
-
     #[test]
     fn transit_keeps_the_grip_site_on_the_straight_line() {
         let arm = crate::sawyer::Sawyer::load_default().unwrap();
@@ -734,11 +813,13 @@ mod tests {
 
     #[test]
     fn grasp_closure_splits_the_opening_range() {
-        let c = closure(&[g(0.94), g(0.94), g(0.6), g(0.6), g(0.94)], Interaction::Grasp);
+        let c = closure(&[0.08, 0.08, 0.05, 0.05, 0.08], Interaction::Grasp);
         assert_eq!(c, vec![0.0, 0.0, 1.0, 1.0, 0.0]);
+        // A can held between the tips: the gap stays over the 85 mm stroke, yet it closed.
+        assert_eq!(closure(&[0.15, 0.14, 0.09, 0.09, 0.15], Interaction::Grasp), vec![0.0, 0.0, 1.0, 1.0, 0.0]);
         // No real change of grip width: never closes.
-        assert_eq!(closure(&[g(0.5), g(0.505)], Interaction::Grasp), vec![0.0, 0.0]);
-        assert_eq!(closure(&[g(0.9), g(0.1)], Interaction::Press), vec![1.0, 1.0]);
+        assert_eq!(closure(&[0.042, 0.043], Interaction::Grasp), vec![0.0, 0.0]);
+        assert_eq!(closure(&[0.08, 0.01], Interaction::Press), vec![1.0, 1.0]);
         assert_eq!(interaction_for_primitive("Wipe"), Some(Interaction::Push));
         assert_eq!(interaction_for_primitive("pick up"), Some(Interaction::Grasp));
         assert_eq!(interaction_for_primitive("juggle"), None);

@@ -751,7 +751,8 @@ mod tests {
 mod clearance_tests {
     use super::*;
 
-    /// A level side grasp 6 cm over the table: plain IK leaves the wrist's links on the table
+    /// A level approach 6 cm over the table, the jaws closing up and down: plain IK leaves the
+    /// wrist's links on the table
     /// (measured: 2.2–2.6 cm under it), IK with a clearance lifts them in the null space until
     /// only what the pose itself holds low remains (the flange's cylinder beside the grip site,
     /// 5 mm over the table), and both reach the pose.
@@ -759,7 +760,8 @@ mod clearance_tests {
     fn clearance_lifts_the_wrist_off_the_table_where_the_null_space_allows() {
         let arm = Sawyer::load_default().unwrap();
         let table = Plane::horizontal(-0.1);
-        let level = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::y_axis(), std::f64::consts::FRAC_PI_2);
+        let level = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::y_axis(), std::f64::consts::FRAC_PI_2)
+            * nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), std::f64::consts::FRAC_PI_2);
         let q0 = [0.0, -0.8, 0.0, 1.6, 0.0, 0.8, 0.0];
         let lowest = |q: &Joints| crate::safety::link_heights(&arm, q, &table).into_iter().fold(f64::INFINITY, f64::min);
         for (x, y) in [(0.6, -0.2), (0.5, 0.0)] {

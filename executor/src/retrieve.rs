@@ -73,7 +73,12 @@ pub struct RetrievalParams {
     pub require_demonstration: bool,
     /// Map the command's verbs to a primitive and take that primitive's clips (module docs).
     pub by_primitive: bool,
-    /// Weight of the caption cosine against the visual match in a candidate's score.
+    /// Weight of the caption cosine against the visual match in a candidate's score. 0.3:
+    /// among one primitive's clips the embedded captions differ only in colour and size words,
+    /// whose cosine to a command naming an object ("pick up the can") varies by about 0.01 either
+    /// way — as much as the visual match tells the objects apart by (0.5 let "a small black
+    /// object" outrank the can clips with the can in view). Over `rpx-eval`'s eight tasks live
+    /// retrieval kept the same clips with 0.5 and 0.3 (precision 0.37, recall 0.70).
     pub caption_weight: f32,
     /// Candidates whose visual match is further than this below the best one's are dropped.
     /// 0.25: the visual match does not tell objects apart (see [`visual_match`]), and with
@@ -94,7 +99,7 @@ impl Default for RetrievalParams {
             relative_margin: 0.2,
             require_demonstration: true,
             by_primitive: true,
-            caption_weight: 0.5,
+            caption_weight: 0.3,
             visual_margin: 0.25,
             min_visual: 0.3,
             focus_radius: 0.12,

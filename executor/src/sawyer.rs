@@ -156,7 +156,8 @@ impl Sawyer {
     }
 
     /// Load a Sawyer URDF; the tool is the 2F-85 grip site (0, 0, 0.145) m in `right_hand`,
-    /// rotated 90° about z.
+    /// turned half a turn about z so that its y axis is the fingers' closing axis (robosuite's
+    /// `grip_site`, a quarter turn from this, closes its pads along its own x axis).
     pub fn load(path: &Path) -> Result<Self, RobotError> {
         let robot = urdf_rs::read_file(path).map_err(|e| RobotError::Urdf { path: path.to_path_buf(), message: e.to_string() })?;
         let mut limits = Vec::with_capacity(DOF);
@@ -186,10 +187,7 @@ impl Sawyer {
         if names != ARM_JOINTS {
             return Err(RobotError::Dof { path: path.to_path_buf(), dof: names.len() });
         }
-        let tool = Pose::from_parts(
-            Translation3::new(0.0, 0.0, GRIP_SITE_OFFSET_M),
-            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2),
-        );
+        let tool = Pose::from_parts(Translation3::new(0.0, 0.0, GRIP_SITE_OFFSET_M), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI));
         let frame_names: Vec<String> = arm.iter().map(|n| n.joint().name.clone()).collect();
         let collisions = arm_collisions(&robot, &frame_names);
         Ok(Self { arm, limits, tool, collisions })

@@ -44,10 +44,11 @@ pub const CLOSED_GAP_M: f64 = 0.05;
 /// Sampling period of the synthesised hand trajectories.
 pub const SAMPLE_S: f64 = 0.1;
 
-/// The executor's grip-site frame in the sim's TCP frame: the same point and approach axis, the
-/// closing axis reversed (a half turn about z; the 2F-85 is symmetric under it).
+/// The executor's grip-site frame in the sim's TCP frame: the same point and approach axis,
+/// turned a quarter turn about it so that the executor's closing axis (y) is the sim TCP's x,
+/// along which robosuite's 2F-85 pads close (`the_executor_closing_axis_is_the_pads_axis`).
 pub fn sim_tcp_to_grip_site() -> Pose {
-    Pose::from_parts(Translation3::identity(), nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI))
+    Pose::from_parts(Translation3::identity(), nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -std::f64::consts::FRAC_PI_2))
 }
 
 /// One demonstration clip to synthesise.
@@ -304,5 +305,24 @@ mod tests {
             assert!(dt < 2e-3 && dr < 1e-2, "q {q:?}: {dt} m, {dr} rad (sim → executor rotation {:?})", rel.scaled_axis());
         }
         assert_eq!(crate::pipeline::READY_JOINTS, rpx_sim::robot::READY_QPOS);
+    }
+
+    #[test]
+    fn the_executor_closing_axis_is_the_pads_axis() {
+        // The executor's gripper frame (gripper.rs) closes along its y axis: in the sim the two
+        // finger pads must lie on that axis, either side of the grip site, whatever the arm's
+        // configuration (a quarter turn off, a side grasp would close one pad above the other).
+        let arm = crate::sawyer::Sawyer::load_default().unwrap();
+        let mut w = TaskInstance::new(TaskKind::GraspCan, 0).build_world().unwrap();
+        let (left, right) = (w.geom_id("left_fingerpad_collision").unwrap(), w.geom_id("right_fingerpad_collision").unwrap());
+        for q in [crate::pipeline::READY_JOINTS, [0.3, -0.5, 0.2, 1.2, -0.4, 0.9, 1.0]] {
+            w.teleport_arm(q);
+            let to_base = w.world_to_base();
+            let pads = to_base * Point3::from(w.geom_pos(left)) - to_base * Point3::from(w.geom_pos(right));
+            let site = arm.forward(&q);
+            let (closing, approach) = (site.rotation * Vector3::y(), site.rotation * Vector3::z());
+            assert!(pads.normalize().dot(&closing).abs() > 0.999, "q {q:?}: pads {pads:?}, closing axis {closing:?}");
+            assert!(pads.dot(&approach).abs() < 1e-3 && pads.norm() > 0.08, "q {q:?}: pads {pads:?}");
+        }
     }
 }

@@ -17,9 +17,10 @@
 //!
 //! **On the table** ([`imitate_on_tables`], what `rpx-exec` uses): where the table is found
 //! under both the clip's first frame and the live frame, step 2 is replaced by a fit that needs
-//! one right match instead of three — tilt and height from the two tables, the yaw about the
-//! table normal searched within ± `yaw_search` of the cameras' headings, in-plane translation
-//! from a weighted one-point consensus ([`table_aligned_fit`]) over the keypoints.
+//! two agreeing matches instead of three — tilt and height from the two tables, the yaw about
+//! the table normal searched within ± `yaw_search` of the cameras' headings, in-plane
+//! translation from a weighted one-point consensus ([`table_aligned_fit`]) over the keypoints,
+//! which must hold `min_table_inliers` of them (one match alone may as well be wrong).
 //! Its limit: a trajectory the compiler recovered badly (camera drift in stabilisation sinks the
 //! hand through the table as the clip goes on) is carried as badly.
 //!
@@ -84,11 +85,16 @@ pub struct GeometricParams {
     /// A turn away from the headings must gain this much consensus weight, in units of the
     /// strongest pair's weight.
     pub yaw_min_gain: f64,
+    /// [`table_aligned_fit`] rejects a consensus of fewer keypoints than this. One match alone
+    /// cannot be told right from wrong: over rpx-eval's live alignment (`quick --seed 1`, 5
+    /// scenes per task, 02315f0) 1 of 15 accepted one-keypoint fits lay within 2 cm of the
+    /// truth, and having no residual it outweighed a right three-keypoint fit.
+    pub min_table_inliers: usize,
 }
 
 impl Default for GeometricParams {
     fn default() -> Self {
-        Self { relevance_sigma: 0.05, inlier_threshold: 0.03, min_spread: 0.04, max_rms: 0.03, max_disagreement: 0.10, weight_sigma: 0.01, seed: 0, table_inlier_threshold: 0.03, yaw_search: 0.6, yaw_step: 2f64.to_radians(), yaw_min_gain: 1.0 }
+        Self { relevance_sigma: 0.05, inlier_threshold: 0.03, min_spread: 0.04, max_rms: 0.03, max_disagreement: 0.10, weight_sigma: 0.01, seed: 0, table_inlier_threshold: 0.03, yaw_search: 0.6, yaw_step: 2f64.to_radians(), yaw_min_gain: 1.0, min_table_inliers: 2 }
     }
 }
 
@@ -389,6 +395,14 @@ pub fn table_aligned_fit(d: &Demonstration, demo_table: &Plane, live_table: &Pla
     let wsum = fit.support.max(f64::MIN_POSITIVE);
     fit.rms_m = (inl.iter().map(|&k| (shifts[k] - t).norm_squared() * pairs[k].2).sum::<f64>() / wsum).sqrt();
     fit.transform = Some(Pose::from_parts(Translation3::from(lift + t), rotation));
+    if fit.inliers < params.min_table_inliers {
+        fit.rejected = Some(format!(
+            "only {} of its {} keypoints agree on where the demonstrated scene lies in the live view (needs {}): the live view may not show what the demonstration shows",
+            fit.inliers,
+            pairs.len(),
+            params.min_table_inliers
+        ));
+    }
     fit
 }
 
@@ -682,6 +696,28 @@ mod tests {
         let fit = table_aligned_fit(&demo, &table, &table, &lp, &GeometricParams { relevance_sigma: 10.0, ..Default::default() });
         assert!(fit.transform.unwrap().rotation.angle() < 1e-9, "{fit:?}");
         assert_eq!(fit.inliers, 6);
+    }
+
+    #[test]
+    fn a_consensus_of_one_keypoint_is_rejected() {
+        // Four keypoints matched to four scattered live points: every shift is its own
+        // consensus, one keypoint each, so no two agree on where the demonstration lies.
+        let (_, table, centre, u, v) = table_seen_from_above();
+        let object: Vec<Point3<f64>> = (0..4).map(|k| centre + u * (0.02 * k as f64)).collect();
+        let live: Vec<Option<Point3<f64>>> = object.iter().enumerate().map(|(k, p)| Some(p + u * (0.15 * k as f64) + v * (0.2 * (k % 2) as f64))).collect();
+        let hands: Vec<HandPose> = (0..10).map(|t| hand_at(centre, t as f64 / 10.0)).collect();
+        let demo = Demonstration { label: "d".into(), keypoints: object.iter().map(|p| Some(*p)).collect(), hands, times_s: (0..10).map(|t| t as f64).collect() };
+        let lp = LivePoints { points: live.clone(), weights: vec![0.8; 4] };
+        let params = GeometricParams { relevance_sigma: 10.0, yaw_search: 0.0, ..Default::default() };
+        let fit = table_aligned_fit(&demo, &table, &table, &lp, &params);
+        assert_eq!(fit.inliers, 1, "{fit:?}");
+        let why = fit.rejected.as_deref().unwrap_or_default();
+        assert!(why.contains("only 1 of its 4 keypoints agree"), "{fit:?}");
+        // Two of them moved alike: a consensus of two is accepted.
+        let mut agreeing = live;
+        agreeing[1] = Some(object[1] + (agreeing[0].unwrap() - object[0]));
+        let fit = table_aligned_fit(&demo, &table, &table, &LivePoints { points: agreeing, weights: vec![0.8; 4] }, &params);
+        assert_eq!((fit.inliers, fit.rejected.as_deref()), (2, None), "{fit:?}");
     }
 
     #[test]
