@@ -330,12 +330,12 @@ fn alignment_markdown(r: &Results) -> String {
     let mut s = String::new();
     let Some(a) = &r.alignment else { return s };
     let _ = writeln!(s, "\n## Live alignment (each demonstration's fit into the live camera vs the true one, at its task object)\n");
-    let _ = writeln!(s, "The executor's steps up to imitation (`rpx-exec --imitate geometric -z 10` defaults) on every executed task's scene seeds 0..{}, in-process ({:.0} s). Error: distance between where the fit and the truth put the demonstration's task object in the live camera; combined: the fit weights' mean of the accepted demonstrations against the live object (where the imitated trajectory is centred). Right matches: keypoint pairs whose live match lies within 3 cm of where the true alignment puts the demonstration's keypoint. Live retrieval: the clips retrieved with the live view (the command's primitive, then the visual match) that show the episode's task, over those retrieved and over the index's clips of the task. eval/src/alignment.rs.\n", r.config.alignment_seeds, r.timings.alignment_s);
+    let _ = writeln!(s, "The executor's steps up to imitation (`rpx-exec --imitate geometric -z 10` defaults) on every executed task's scene seeds 0..{}, in-process ({:.0} s). Error: distance between where the fit and the truth put the demonstration's task object in the live camera; combined: the fit weights' mean of the accepted demonstrations against the live object (where the imitated trajectory is centred), over all episodes: one where every fit was rejected is refused by the executor (nothing moves) and counts as not imitated. Right matches: keypoint pairs whose live match lies within 3 cm of where the true alignment puts the demonstration's keypoint. Live retrieval: the clips retrieved with the live view (the command's primitive, then the visual match) that show the episode's task, over those retrieved and over the index's clips of the task. eval/src/alignment.rs.\n", r.config.alignment_seeds, r.timings.alignment_s);
     let _ = writeln!(s, "| index | episodes | live retrieval precision | recall | right keypoint matches | demos fitted | accepted | fitted within 2 cm | median error, fitted (cm) | median error, accepted (cm) | median rotation (°) | combined within 2 cm | median combined (cm) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for m in &a.summaries {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} of {} | {} | {} | {} | {} | {} | {} | {} of {} | {} |",
+            "| {} | {} | {} | {} | {} of {} | {} | {} | {} | {} | {} | {} | {} of {}{} | {} |",
             m.index,
             m.episodes,
             m.retrieval_precision.map_or("—".into(), |p| format!("{p:.2}")),
@@ -349,7 +349,9 @@ fn alignment_markdown(r: &Results) -> String {
             opt(m.median_accepted_cm),
             opt(m.median_rotation_deg),
             m.combined_within_2cm,
-            m.imitated,
+            m.episodes,
+            // An episode the executor refused (every fit rejected) has no combined error.
+            if m.imitated < m.episodes { format!(" ({} not imitated)", m.episodes - m.imitated) } else { String::new() },
             opt(m.median_combined_cm)
         );
     }
