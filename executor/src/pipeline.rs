@@ -324,6 +324,13 @@ pub fn interaction_for_primitive(p: &str) -> Option<Interaction> {
     }
 }
 
+/// Whether a clip primitive takes an object off the table, the grasps [`adapt_grasp`] steepens:
+/// those of [`interaction_for_primitive`]'s grasps that do not move a part in place (open,
+/// pull, hold are left as demonstrated).
+pub fn is_pick_up(p: &str) -> bool {
+    matches!(p.trim().to_ascii_lowercase().as_str(), "grasp" | "pick" | "pick up" | "lift")
+}
+
 struct Timer<'a> {
     steps: Vec<Step>,
     on_step: &'a mut dyn FnMut(&Step),
@@ -517,7 +524,7 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
     // A grasp's jaws levelled, a pick-up steepened, the jaws centred on the live depth
     // (adapt_grasp; additions to the paper's mapping).
     let mut in_base = in_base;
-    let pick = matches!(retrieval.primitive.as_deref(), Some("grasp") | Some("pick") | Some("pick up") | Some("lift"));
+    let pick = retrieval.primitive.as_deref().is_some_and(is_pick_up);
     let adapted = if interaction == Interaction::Grasp { adapt_grasp(&mut in_base, obs, &table, cfg, pick) } else { String::new() };
     let robot = models.robot();
     let in_base = if wipe { crate::gripper::point_down(&in_base, &table.normal.into_inner(), crate::safety::CLOSED_FINGERTIP_REACH_M) } else { in_base };
@@ -823,6 +830,11 @@ mod tests {
         assert_eq!(interaction_for_primitive("Wipe"), Some(Interaction::Push));
         assert_eq!(interaction_for_primitive("pick up"), Some(Interaction::Grasp));
         assert_eq!(interaction_for_primitive("juggle"), None);
+        // Every pick-up is a grasp; opening a lid is a grasp but no pick-up.
+        for p in ["grasp", "Pick up", "lift", "pick"] {
+            assert!(is_pick_up(p) && interaction_for_primitive(p) == Some(Interaction::Grasp), "{p}");
+        }
+        assert!(!is_pick_up("open") && !is_pick_up("wipe"));
     }
 
     #[test]

@@ -316,12 +316,7 @@ mod tests {
             let (reach, held) = (world(&script.hand[3]), world(&script.hand[4]));
             let depth = |pose: &[Point3<f64>; 21]| {
                 (1..21)
-                    .map(|i| {
-                        let d = pose[i] - c;
-                        let rad = (d - z * z.dot(&d)).norm() - r;
-                        let ax = d.dot(&z).abs() - h;
-                        (i, Vector3::new(rad.max(0.0), ax.max(0.0), 0.0).norm() + rad.max(ax).min(0.0) - person.skeleton.radius_to(i))
-                    })
+                    .map(|i| (i, crate::human::script::cylinder_distance(&(pose[i] - c), &z, r, h) - person.skeleton.radius_to(i)))
                     .fold((0, f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a })
             };
             let (thumb, index) = (held[4], held[8]);

@@ -259,12 +259,7 @@ pub fn plan(task: &TaskInstance, facts: &dyn SceneFacts, person: &Person, timing
                 let axis_local = Point3::new(0.0, 0.11 * s.scale() + out, off);
                 let grasp = place(&axis_local, &(c + up * gh), rot);
                 let centre = grasp.inverse() * Point3::from(c);
-                let sdf = move |p: &Point3<f64>| {
-                    let d = p - centre;
-                    let along = d.dot(&hand_axis);
-                    let (radial, axial) = ((d - hand_axis * along).norm() - r, along.abs() - h);
-                    Vector3::new(radial.max(0.0), axial.max(0.0), 0.0).norm() + radial.max(axial).min(0.0)
-                };
+                let sdf = move |p: &Point3<f64>| cylinder_distance(&(p - centre), &hand_axis, r, h);
                 let fingers = s.close_on(&wide, &sdf);
                 let tip = s.joints(&fingers)[8];
                 let across = centre + hand_axis * 2.0 * hand_axis.dot(&(tip - centre)) - (tip - centre);
@@ -465,6 +460,14 @@ pub fn plan(task: &TaskInstance, facts: &dyn SceneFacts, person: &Person, timing
         step_hz: person.step_hz,
     };
     Ok(Script { body, hand, joints, carry, wipe_cells, duration })
+}
+
+/// Signed distance from an upright capped cylinder (radius `r`, half height `h`, unit `axis`)
+/// to the point `d` from its centre: negative inside.
+pub(crate) fn cylinder_distance(d: &Vector3<f64>, axis: &Vector3<f64>, r: f64, h: f64) -> f64 {
+    let along = d.dot(axis);
+    let (radial, axial) = ((d - axis * along).norm() - r, along.abs() - h);
+    Vector3::new(radial.max(0.0), axial.max(0.0), 0.0).norm() + radial.max(axial).min(0.0)
 }
 
 impl Script {
