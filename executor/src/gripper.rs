@@ -381,6 +381,52 @@ pub fn end_at_lift_apex(poses: &mut Vec<GripperPose>, up: &Vector3<f64>) -> usiz
     dropped
 }
 
+/// Follow a push through where its clip was cut while the hand still moved: poses appended
+/// along the last motion (over the last two steps), as if the hand slowed uniformly from its
+/// last speed to rest over `follow_s` seconds (v·follow_s / 2), at most `max_distance`; none
+/// where the hand ended slower than `min_speed` (m/s). `times` are the poses' times (s). A
+/// clip ends with the last frame that shows the hand, and a person closing a door leaves
+/// their own chest camera's view before the door shuts (the simulated microwave's clips end
+/// with the hand 3–4 cm short of the closed door), so the demonstrated end is not the push's.
+/// Returns the distance added (m).
+///
+/// ```
+/// use rpx_core::geometry::Pose;
+/// use rpx_executor::gripper::{follow_through, GripperPose};
+/// let at = |x: f64| GripperPose { pose: Pose::from_parts(nalgebra::Vector3::new(x, 0.0, 0.2).into(), Default::default()), opening: 0.0 };
+/// // Still moving at 0.15 m/s along +x when the clip ends.
+/// let mut push = vec![at(0.60), at(0.61), at(0.62), at(0.63)];
+/// let added = follow_through(&mut push, &[0.0, 0.0667, 0.1333, 0.2], 0.6, 0.02, 0.06);
+/// assert!((added - 0.045).abs() < 1e-3 && (push.last().unwrap().pose.translation.x - 0.675).abs() < 1e-3);
+/// ```
+pub fn follow_through(poses: &mut Vec<GripperPose>, times: &[f64], follow_s: f64, min_speed: f64, max_distance: f64) -> f64 {
+    let n = poses.len();
+    if n < 3 || times.len() != n {
+        return 0.0;
+    }
+    let last = poses[n - 1];
+    let step = last.pose.translation.vector - poses[n - 3].pose.translation.vector;
+    let dt = times[n - 1] - times[n - 3];
+    if !(dt > 0.0) || step.norm() < 1e-6 {
+        return 0.0;
+    }
+    let speed = step.norm() / dt;
+    if speed < min_speed {
+        return 0.0;
+    }
+    let distance = (0.5 * speed * follow_s).min(max_distance);
+    let dir = step / step.norm();
+    // Uniform deceleration: the distance covered by time t of T is d·(1 − (1 − t/T)²).
+    let steps = 6;
+    for k in 1..=steps {
+        let f = k as f64 / steps as f64;
+        let mut g = last;
+        g.pose.translation.vector += dir * distance * (1.0 - (1.0 - f).powi(2));
+        poses.push(g);
+    }
+    distance
+}
+
 /// The middle of the palm: halfway from the wrist to the knuckles' centroid (index to pinky
 /// MCP). A person wipes with the flat of the hand, and the patch in contact is centred there;
 /// the push mapping's contact point is the fingertips', 8–10 cm further out, which would wipe
@@ -494,6 +540,27 @@ pub fn tilt_up(poses: &[GripperPose], up: &Vector3<f64>, steepness: f64) -> Vec<
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn follow_through_only_where_the_hand_still_moved() {
+        let at = |x: f64, y: f64| GripperPose { pose: Pose::from_parts(Vector3::new(x, y, 0.2).into(), UnitQuaternion::identity()), opening: 0.0 };
+        let times = [0.0, 0.1, 0.2, 0.3];
+        // Came to rest: nothing added.
+        let mut rest = vec![at(0.5, 0.0), at(0.55, 0.0), at(0.5505, 0.0), at(0.551, 0.0)];
+        assert_eq!(follow_through(&mut rest, &times, 0.6, 0.02, 0.06), 0.0);
+        assert_eq!(rest.len(), 4);
+        // Moving at 0.5 m/s along (1, 1)/√2: capped at 6 cm, along the motion, slowing down.
+        let mut fast = vec![at(0.5, 0.0), at(0.535, 0.035), at(0.57, 0.07), at(0.605, 0.105)];
+        let added = follow_through(&mut fast, &times, 0.6, 0.02, 0.06);
+        assert!((added - 0.06).abs() < 1e-12, "{added}");
+        let end = fast.last().unwrap().pose.translation.vector - Vector3::new(0.605, 0.105, 0.2);
+        assert!((end.norm() - 0.06).abs() < 1e-9 && (end.x - end.y).abs() < 1e-9, "{end:?}");
+        let steps: Vec<f64> = fast[3..].windows(2).map(|w| (w[1].pose.translation.vector - w[0].pose.translation.vector).norm()).collect();
+        assert!(steps.windows(2).all(|w| w[1] < w[0]), "decelerates: {steps:?}");
+        assert!(fast[4..].iter().all(|g| g.pose.rotation == fast[3].pose.rotation && g.opening == 0.0));
+        // Times that do not match the poses: left alone.
+        assert_eq!(follow_through(&mut fast.clone(), &times[..2], 0.6, 0.02, 0.06), 0.0);
+    }
     use rpx_core::geometry::pose_from_axis_angle;
     use rpx_core::hand::Handedness;
 

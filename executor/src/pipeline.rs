@@ -15,7 +15,9 @@
 //! level ([`crate::gripper::tilt_up`]), its jaws levelled ([`crate::gripper::level_jaws`]) and
 //! centred on the object the live depth shows under them ([`crate::grasp_centring`]), its reach
 //! replaced by a straight approach from `grasp_standoff` back
-//! ([`crate::gripper::approach_along_axis`]); the gripper trajectory takes the half-turn-equivalent
+//! ([`crate::gripper::approach_along_axis`]); a push whose clip ends with the hand still
+//! moving is followed through ([`crate::gripper::follow_through`], also an addition); the
+//! gripper trajectory takes the half-turn-equivalent
 //! orientation nearer the wrist ([`crate::gripper::nearer_half_turn`]), wiping points the
 //! fingers down onto the palm's middle ([`crate::gripper::point_down`],
 //! [`crate::gripper::palm_centre`]), grasps end at the top of their lift
@@ -177,6 +179,14 @@ pub struct Config {
     /// as demonstrated.
     pub pick_min_steepness: Option<f64>,
     pub centring: crate::grasp_centring::CentringParams,
+    /// A push (not a wipe) whose clip ends with the hand still moving is followed through as
+    /// if it slowed to rest over this long, s, by at most `push_follow_max` m
+    /// ([`crate::gripper::follow_through`]; 0: off). On the `aligned` microwave scenes 0–3 of
+    /// `rpx-eval quick --seed 1` (true trajectories, true alignment) the demonstrated end left
+    /// the door 1.3–13.5° open and closed it in 1 of 4; following through (0.6 s there: 4.4 cm)
+    /// closed 3 (the fourth left at 5.5°, the check asks < 2.9°); a fixed 3 cm closed 1, 5 cm 3.
+    pub push_follow_s: f64,
+    pub push_follow_max: f64,
 }
 
 impl Default for Config {
@@ -215,6 +225,8 @@ impl Default for Config {
             level_max_tilt: 45f64.to_radians(),
             pick_min_steepness: Some(80f64.to_radians()),
             centring: Default::default(),
+            push_follow_s: 0.6,
+            push_follow_max: 0.06,
         }
     }
 }
@@ -521,11 +533,25 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
     if interaction == Interaction::Grasp {
         trimmed_end += crate::gripper::end_at_lift_apex(&mut in_base, &table.normal.into_inner());
     }
+    // A push cut off by its clip while the hand still moved is followed through
+    // (gripper::follow_through; an addition to the paper's mapping).
+    let followed = if interaction == Interaction::Push && !wipe && cfg.push_follow_s > 0.0 {
+        let times: Vec<f64> = imitation.times_s.iter().skip(trimmed_start).take(in_base.len()).copied().collect();
+        crate::gripper::follow_through(&mut in_base, &times, cfg.push_follow_s, 0.02, cfg.push_follow_max)
+    } else {
+        0.0
+    };
     // A grasp's jaws levelled, a pick-up steepened, the jaws centred on the live depth
     // (adapt_grasp; additions to the paper's mapping).
     let mut in_base = in_base;
     let pick = retrieval.primitive.as_deref().is_some_and(is_pick_up);
-    let adapted = if interaction == Interaction::Grasp { adapt_grasp(&mut in_base, obs, &table, cfg, pick) } else { String::new() };
+    let adapted = if interaction == Interaction::Grasp {
+        adapt_grasp(&mut in_base, obs, &table, cfg, pick)
+    } else if followed > 0.0 {
+        format!("; followed through {followed:.3} m past the clip's end (the hand still moving)")
+    } else {
+        String::new()
+    };
     let robot = models.robot();
     let in_base = if wipe { crate::gripper::point_down(&in_base, &table.normal.into_inner(), crate::safety::CLOSED_FINGERTIP_REACH_M) } else { in_base };
     // The 2F-85 is symmetric under a half turn about its approach axis: take the equivalent
