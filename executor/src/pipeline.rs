@@ -181,10 +181,11 @@ pub struct Config {
     pub centring: crate::grasp_centring::CentringParams,
     /// A push (not a wipe) whose clip ends with the hand still moving is followed through as
     /// if it slowed to rest over this long, s, by at most `push_follow_max` m
-    /// ([`crate::gripper::follow_through`]; 0: off). On the `aligned` microwave scenes 0–3 of
+    /// ([`crate::gripper::follow_through`]; 0: off). On the `aligned` microwave scenes 0–9 of
     /// `rpx-eval quick --seed 1` (true trajectories, true alignment) the demonstrated end left
-    /// the door 1.3–13.5° open and closed it in 1 of 4; following through (0.6 s there: 4.4 cm)
-    /// closed 3 (the fourth left at 5.5°, the check asks < 2.9°); a fixed 3 cm closed 1, 5 cm 3.
+    /// the door up to 16.5° open and closed it in 3 of 10; following through (0.6 s there:
+    /// 4.4 cm) closed 7 (the others left at 5.5–8.4°, the check asks < 2.9°). On scenes 0–3 a
+    /// fixed 3 cm closed 1 of 4, 5 cm 3.
     pub push_follow_s: f64,
     pub push_follow_max: f64,
 }
