@@ -92,7 +92,7 @@ pub struct Centring {
 /// when the path never closes or too few object points are there; the poses are then left as
 /// they are.
 pub fn centre_grasp(poses: &mut [GripperPose], cloud: &[Point3<f64>], camera: &Point3<f64>, table: &Plane, params: &CentringParams) -> Option<Centring> {
-    let grasp = poses.iter().find(|g| g.opening < 0.5)?.pose;
+    let grasp = poses.iter().find(|g| g.is_closed())?.pose;
     let site = Point3::from(grasp.translation.vector);
     let up = table.normal.into_inner();
     let horizontal = |v: Vector3<f64>| v - up * up.dot(&v);

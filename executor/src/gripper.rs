@@ -104,6 +104,13 @@ pub struct GripperPose {
     pub opening: f64,
 }
 
+impl GripperPose {
+    /// Commanded closed: under half open (openings between are only ever interpolated).
+    pub fn is_closed(&self) -> bool {
+        self.opening < 0.5
+    }
+}
+
 /// Why a hand could not be mapped.
 #[derive(Debug, thiserror::Error)]
 pub enum GripperError {
@@ -328,7 +335,7 @@ pub fn densify_gripper_path(poses: &[GripperPose], max_step_m: f64, max_step_rad
 /// upright can (14–19° in `rpx-sim`'s grasps), and the pads closing at that slant hold it
 /// by contact normals that do not face each other; lifted, it turned in the pads and fell.
 pub fn level_jaws(poses: &mut [GripperPose], up: &Vector3<f64>, max_tilt: f64) -> Option<f64> {
-    let grasp = poses.iter().find(|g| g.opening < 0.5)?.pose;
+    let grasp = poses.iter().find(|g| g.is_closed())?.pose;
     let (approach, closing) = (grasp.rotation * Vector3::z(), grasp.rotation * Vector3::y());
     let level = up.cross(&approach).try_normalize(1e-3)?;
     let level = if level.dot(&closing) < 0.0 { -level } else { level };
@@ -355,7 +362,7 @@ pub fn level_jaws(poses: &mut [GripperPose], up: &Vector3<f64>, max_tilt: f64) -
 /// approach axis itself has a sideways part that would sweep a jaw across the object's top;
 /// that part is left out. A path that never closes is left whole.
 pub fn approach_along_axis(poses: &mut Vec<GripperPose>, standoff: f64, up: &Vector3<f64>) -> usize {
-    let Some(first) = poses.iter().position(|g| g.opening < 0.5) else { return 0 };
+    let Some(first) = poses.iter().position(GripperPose::is_closed) else { return 0 };
     let grasp = GripperPose { opening: 1.0, ..poses[first] };
     let approach = grasp.pose.rotation * Vector3::z();
     let closing = grasp.pose.rotation * Vector3::y();
@@ -373,7 +380,7 @@ pub fn approach_along_axis(poses: &mut Vec<GripperPose>, standoff: f64, up: &Vec
 /// task is the grasp and the lift, and that low tail would only make [`crate::safety::fit_to_table`]
 /// raise the whole path off the object. A path that never closes is left whole.
 pub fn end_at_lift_apex(poses: &mut Vec<GripperPose>, up: &Vector3<f64>) -> usize {
-    let Some(closed) = poses.iter().position(|g| g.opening < 0.5) else { return 0 };
+    let Some(closed) = poses.iter().position(GripperPose::is_closed) else { return 0 };
     let height = |g: &GripperPose| g.pose.translation.vector.dot(up);
     let apex = (closed..poses.len()).fold(closed, |best, i| if height(&poses[i]) > height(&poses[best]) { i } else { best });
     let dropped = poses.len() - 1 - apex;
@@ -540,6 +547,8 @@ pub fn tilt_up(poses: &[GripperPose], up: &Vector3<f64>, steepness: f64) -> Vec<
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rpx_core::geometry::pose_from_axis_angle;
+    use rpx_core::hand::Handedness;
 
     #[test]
     fn follow_through_only_where_the_hand_still_moved() {
@@ -561,8 +570,6 @@ mod tests {
         // Times that do not match the poses: left alone.
         assert_eq!(follow_through(&mut fast.clone(), &times[..2], 0.6, 0.02, 0.06), 0.0);
     }
-    use rpx_core::geometry::pose_from_axis_angle;
-    use rpx_core::hand::Handedness;
 
     proptest::proptest! {
         /// Tilting keeps both fingertips (they lie on the closing axis it turns about), never

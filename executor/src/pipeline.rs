@@ -44,7 +44,8 @@
 //! closing axis corrected (it was a quarter turn off, `rpx_executor::sawyer`) and the pick-up
 //! adaptations above, an index compiled from synthetic human video (3 can demos) lifts and
 //! holds the can in 10 of 10 scenes (seeds 0–9; `rpx-eval quick --tasks grasp_can
-//! --demos-per-task 3 --episodes 10 --configs geometric` at 878b755).
+//! --demos-per-task 3 --episodes 10 --configs geometric` at 878b755, a commit lost with its
+//! session's hand-in whose code 555e66f holds).
 //!
 //! Gripper open/close: a person's grip width is not the 2F-85's command (the object stops the
 //! fingers), so for grasps the hand's index-tip–thumb-tip gap is split at the midpoint of its
@@ -185,9 +186,11 @@ pub struct Config {
     /// `rpx-eval quick --seed 1` (true trajectories, true alignment) the demonstrated end left
     /// the door up to 16.5° open and closed it in 3 of 10; following through (0.6 s there:
     /// 4.4 cm) closed 7 (the others left at 5.5–8.4°, the check asks < 2.9°). On scenes 0–3 a
-    /// fixed 3 cm closed 1 of 4, 5 cm 3.
+    /// fixed 3 cm closed 1 of 4, 5 cm 3 (a scratch build that appended a fixed distance).
     pub push_follow_s: f64,
     pub push_follow_max: f64,
+    /// … where the hand ended faster than this, m/s (slower: it had come to rest).
+    pub push_follow_min_speed: f64,
 }
 
 impl Default for Config {
@@ -228,6 +231,7 @@ impl Default for Config {
             centring: Default::default(),
             push_follow_s: 0.6,
             push_follow_max: 0.06,
+            push_follow_min_speed: 0.02,
         }
     }
 }
@@ -538,13 +542,12 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
     // (gripper::follow_through; an addition to the paper's mapping).
     let followed = if interaction == Interaction::Push && !wipe && cfg.push_follow_s > 0.0 {
         let times: Vec<f64> = imitation.times_s.iter().skip(trimmed_start).take(in_base.len()).copied().collect();
-        crate::gripper::follow_through(&mut in_base, &times, cfg.push_follow_s, 0.02, cfg.push_follow_max)
+        crate::gripper::follow_through(&mut in_base, &times, cfg.push_follow_s, cfg.push_follow_min_speed, cfg.push_follow_max)
     } else {
         0.0
     };
     // A grasp's jaws levelled, a pick-up steepened, the jaws centred on the live depth
     // (adapt_grasp; additions to the paper's mapping).
-    let mut in_base = in_base;
     let pick = retrieval.primitive.as_deref().is_some_and(is_pick_up);
     let adapted = if interaction == Interaction::Grasp {
         adapt_grasp(&mut in_base, obs, &table, cfg, pick)
@@ -580,7 +583,7 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
         }
         let dense = densify_gripper_path(&in_base, cfg.max_step_m, cfg.max_step_rad);
         let dense = if wipe { crate::safety::scrub(&dense, &table, target, cfg.wipe_scrub_amplitude, cfg.wipe_scrub_wavelength) } else { dense };
-        let dense_closed: Vec<f64> = dense.iter().map(|g| if g.opening < 0.5 { 1.0 } else { 0.0 }).collect();
+        let dense_closed: Vec<f64> = dense.iter().map(|g| if g.is_closed() { 1.0 } else { 0.0 }).collect();
         // How steeply the approach axis points down (90° straight down, negative: upwards).
         let up = table.normal.into_inner();
         let (steep_min, steep_max) = in_base.iter().map(|g| (-(g.pose.rotation * nalgebra::Vector3::z()).dot(&up)).clamp(-1.0, 1.0).asin().to_degrees()).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), d| (a.min(d), b.max(d)));

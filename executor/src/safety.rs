@@ -220,7 +220,7 @@ pub const CLOSED_FINGERTIP_REACH_M: f64 = 0.018;
 pub fn lowest_gripper_height(g: &crate::gripper::GripperPose, table: &Plane) -> f64 {
     let p = &g.pose;
     let mut pts = vec![p * Point3::origin(), p * Point3::new(0.0, STROKE_M / 2.0, 0.0), p * Point3::new(0.0, -STROKE_M / 2.0, 0.0)];
-    if g.opening < 0.5 {
+    if g.is_closed() {
         pts.push(p * Point3::new(0.0, 0.0, CLOSED_FINGERTIP_REACH_M));
     }
     pts.iter().map(|q| table.signed_distance(q)).fold(f64::INFINITY, f64::min)
