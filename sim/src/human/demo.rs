@@ -11,10 +11,10 @@ use rpx_core::hand::NUM_JOINTS;
 use xmltree::{Element, XMLNode};
 
 use super::hand::{hand_body_poses, hand_mjcf, Appearance, ArmGeometry, HandArticulation, HandSkeleton};
-use super::room::{RoomStyle, CHEST_BODY, CHEST_CAMERA};
+use super::room::{RoomStyle, CHEST_BODY, CHEST_CAMERA, CHEST_FOVY_DEG};
 use super::script::{Script, SceneFacts};
 use crate::camera::{OffscreenRgbd, RgbdFrame};
-use crate::scene::{look_at_quat, HEAD_FOVY_DEG};
+use crate::scene::look_at_quat;
 use crate::tasks::TaskInstance;
 use crate::world::{id, iso, Model};
 use crate::SimError;
@@ -95,7 +95,7 @@ pub fn demo_mjcf(task: &TaskInstance, room: &RoomStyle, clutter: &str, skel: &Ha
 {room_assets}{task_assets}  </asset>
   <worldbody>
 {room_bodies}{clutter}{task_bodies}{hand}    <body name="{CHEST_BODY}" mocap="true" pos="0 0 1" quat="{q0} {q1} {q2} {q3}">
-      <camera name="{CHEST_CAMERA}" fovy="{HEAD_FOVY_DEG}"/>
+      <camera name="{CHEST_CAMERA}" fovy="{CHEST_FOVY_DEG}"/>
     </body>
   </worldbody>
 </mujoco>
