@@ -155,7 +155,8 @@ impl Stage for Captions {
         // 4: a grip needs the fingers to curl, not straighten (a pointing hand relaxing after a
         //    press is no grasp); swing only while the held hand rises; a grip may be let go
         //    before the clip ends; pointing judged where the hand dwells.
-        4
+        // 5: turns counted along the palm's plane (a door pushed and drawn back is no wipe).
+        5
     }
     fn doc(&self) -> &'static str {
         "a caption and interaction type of each clip (the embedded describer, or a VLM over OpenAI-compatible HTTP)"

@@ -107,7 +107,9 @@ pub struct MotionFeatures {
     pub displacement: f32,
     pub rotation_deg: f32,
     /// Direction reversals (legs ≥ `REVERSAL_M`) along the better of the two principal axes of
-    /// the palm path projected onto the table plane.
+    /// the palm path projected onto the plane of the palm (its mean normal over the clip): a
+    /// wiping hand slides along the surface its palm lies on; a hand pushing a door and drawing
+    /// back moves along its palm's normal.
     pub reversals: u32,
     /// Largest distance of the palm from where the clip's last 40% started (the stroke, m).
     pub stroke: f32,
@@ -360,9 +362,19 @@ pub fn features(joints: &[[V3; 21]], up: V3) -> MotionFeatures {
     }
     let displacement = norm(sub(palm[n - 1], palm[0]));
     let rotation_deg_max = frames.iter().map(|f| rotation_deg(&frames[0], f)).fold(0.0, f32::max);
-    // Back-and-forth is along the surface: the palm path projected onto the table plane (a hand
-    // that comes down, lifts and leaves turns around vertically, not along the table).
-    let flat: Vec<V3> = palm.iter().map(|p| sub(*p, [up[0] * dot(*p, up), up[1] * dot(*p, up), up[2] * dot(*p, up)])).collect();
+    // Back-and-forth is along the surface the palm lies on: the palm path projected onto the
+    // palm's plane. For a hand flat on the table that is the table plane (a hand that comes
+    // down, lifts and leaves turns around vertically, not along the table); for a hand pushing
+    // a door shut, coming into view, pushing and drawing back turn around along the palm's
+    // normal and drop out. The normals' signs follow the middle frame's (they never flip
+    // within a clip, and a sign taken from `up` is arbitrary for an upright palm).
+    let mid = frames[n / 2][2];
+    let sum = frames.iter().fold([0.0; 3], |a, f| {
+        let s = if dot(f[2], mid) < 0.0 { -1.0 } else { 1.0 };
+        [a[0] + s * f[2][0], a[1] + s * f[2][1], a[2] + s * f[2][2]]
+    });
+    let plane_normal = if norm(sum) > 1e-6 { unit(sum) } else { up };
+    let flat: Vec<V3> = palm.iter().map(|p| sub(*p, [plane_normal[0] * dot(*p, plane_normal), plane_normal[1] * dot(*p, plane_normal), plane_normal[2] * dot(*p, plane_normal)])).collect();
     let reversals = principal_axes(&flat).iter().take(2).map(|a| reversals(&flat.iter().map(|p| dot(*p, *a)).collect::<Vec<_>>(), REVERSAL_M)).max().unwrap_or(0);
     let s0 = n * 6 / 10;
     let stroke = palm[s0..].iter().map(|p| norm(sub(*p, palm[s0]))).fold(0.0, f32::max);
@@ -774,6 +786,38 @@ mod tests {
         let f = features(&j, UP);
         assert!(f.index_extension >= 0.9 && f.others_extension <= 0.75, "{f:?}");
         assert_eq!(classify(&f), Primitive::Press, "{f:?}");
+    }
+
+    #[test]
+    fn back_and_forth_counts_along_the_palm_not_along_its_normal() {
+        // Wiping: the open hand flat on the table, strokes along y.
+        let (fwd, down) = ([1.0, 0.0, -0.1], [0.0, 0.0, -1.0]);
+        let key = |after_s: f32, wrist: V3, fwd: V3, palm: V3| Key { after_s, wrist, fwd, palm, curl: OPEN, across: 0.0 };
+        let mut keys = vec![key(0.0, [-0.3, 0.0, 0.3], fwd, down), key(0.8, [-0.1, 0.0, 0.03], fwd, down)];
+        for (i, y) in [0.08f32, -0.08, 0.08, -0.08].iter().enumerate() {
+            keys.push(key(0.5, [-0.1 + 0.01 * i as f32, *y, 0.03], fwd, down));
+        }
+        keys.push(key(0.8, [-0.3, 0.0, 0.3], fwd, down));
+        let wipe = features(&clip(&keys), UP);
+        assert!(wipe.reversals >= 3, "{wipe:?}");
+        assert_eq!(classify(&wipe), Primitive::Wipe, "{wipe:?}");
+
+        // Pushing an upright door shut (palm facing +x): up into view, push, draw back, push
+        // again, draw back and leave — three turns along x, the palm's normal, none along it.
+        let (up_fwd, facing) = ([0.0, 0.0, 1.0], [1.0, 0.0, 0.0]);
+        let door = clip(&[
+            key(0.0, [-0.2, 0.0, -0.1], up_fwd, facing),
+            key(0.8, [0.0, 0.0, 0.05], up_fwd, facing),
+            key(0.6, [0.12, 0.01, 0.05], up_fwd, facing),
+            key(0.5, [0.04, 0.01, 0.05], up_fwd, facing),
+            key(0.5, [0.14, 0.02, 0.05], up_fwd, facing),
+            key(0.8, [-0.2, 0.02, -0.1], up_fwd, facing),
+        ]);
+        let along_x: Vec<f32> = door.iter().map(|j| [0, 5, 9, 13, 17].iter().map(|&k| j[k][0]).sum::<f32>() / 5.0).collect();
+        assert!(reversals(&along_x, REVERSAL_M) >= 3, "{}", reversals(&along_x, REVERSAL_M));
+        let push = features(&door, UP);
+        assert!(push.reversals < 3, "{push:?}");
+        assert_eq!(classify(&push), Primitive::Push, "{push:?}");
     }
 
     #[test]
