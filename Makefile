@@ -41,7 +41,7 @@ bench: setup
 # runs a small simulated Table 1 (geometric, replay baseline, ground-truth oracle) and the
 # ablations (Z, distractors, hard language, learning in succession), and exits non-zero when a
 # metric is below its floor (eval/src/floors.rs). EVAL_ARGS adds options, e.g.
-# EVAL_ARGS="--exec-floor 0.6" or EVAL_ARGS="--llm-url http://host:8000/v1 --llm-model NAME".
+# EVAL_ARGS="--exec-floor 0.7" (the geometric imitator's mean success; 0.6 by default) or EVAL_ARGS="--llm-url http://host:8000/v1 --llm-model NAME".
 eval-quick: build
 	$(CARGO) run --quiet -p rpx-eval --bin rpx-eval -- quick --seed 1 --out eval/ $(EVAL_ARGS)
 

@@ -134,7 +134,7 @@ fn tiny_run_writes_finite_metrics_and_floors_can_fail() {
     let text = String::from_utf8_lossy(&bad.stderr);
     assert_eq!(bad.status.code(), Some(1), "{text}");
     assert!(text.contains("FAIL clip_f1"), "{text}");
-    let lenient = ["clip_f1=0", "ate_cm=1000", "ate_deg=1000", "hand_mean_cm=1000", "primitive_accuracy=0", "retrieval_precision=0"];
+    let lenient = ["clip_f1=0", "ate_cm=1000", "ate_deg=1000", "hand_mean_cm=1000", "primitive_accuracy=0", "retrieval_precision=0", "retrieval_recall=0"];
     let mut c = rpx_eval();
     c.arg("check").arg("--results").arg(&results);
     for f in lenient {

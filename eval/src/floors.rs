@@ -37,26 +37,31 @@ impl Floor {
 }
 
 /// The floors of `rpx-eval quick` (and `make eval-quick`, seed 1). They are regression floors,
-/// set from what the quick run measured on 2026-12-14 (stabilise v4 with ICP, clips v2) with a
-/// margin, not targets: seed 1 gave clip F1 0.923, ATE 2.60 cm / 1.48° (RMS), hand error
-/// 2.25 cm (mean), primitive accuracy 0.625 (5 of 8 clips; 8 of 8 with captions v4, seeds 1–3,
-/// floor 0.75: two clips may slip), retrieval precision 0.583. Issue 5's
-/// targets (F1 ≥ 0.95, ATE ≤ 1 cm / 1°, hand ≤ 1.5 cm) are not met yet on these recordings:
-/// tighten these floors as the stages improve.
+/// set from what the quick run measured on 2026-12-22 (the chest camera with the D455's 58°
+/// field, captions v5) with a margin, not targets. Recording seeds 1 / 2 / 3 gave clip F1
+/// 0.970 / 0.955 / 0.921, ATE 0.22 / 1.18 / 0.68 cm and 0.09 / 0.60 / 0.31° (RMS), hand error
+/// 1.45 / 1.90 / 1.58 cm (mean), primitive accuracy 1.000 / 0.875 / 1.000, retrieval precision
+/// 1.00 on all three, recall 1.000 / 0.875 / 1.000. Issue 5's targets (F1 ≥ 0.95, ATE ≤ 1 cm /
+/// 1°, hand ≤ 1.5 cm) are met on seed 1, not yet on every recording.
 pub fn quick_defaults() -> Vec<Floor> {
     vec![
-        Floor::at_least("clip_f1", "/metrics/segmentation/frame/f1", 0.88),
-        Floor::at_most("ate_cm", "/metrics/stabilisation/ate_cm/rms", 4.0),
-        Floor::at_most("ate_deg", "/metrics/stabilisation/ate_deg/rms", 2.5),
-        Floor::at_most("hand_mean_cm", "/metrics/hands/error_cm/mean", 3.0),
+        Floor::at_least("clip_f1", "/metrics/segmentation/frame/f1", 0.90),
+        Floor::at_most("ate_cm", "/metrics/stabilisation/ate_cm/rms", 2.0),
+        Floor::at_most("ate_deg", "/metrics/stabilisation/ate_deg/rms", 1.0),
+        Floor::at_most("hand_mean_cm", "/metrics/hands/error_cm/mean", 2.2),
         Floor::at_least("primitive_accuracy", "/metrics/captions/accuracy", 0.75),
-        Floor::at_least("retrieval_precision", "/metrics/retrieval/mean_precision", 0.45),
+        Floor::at_least("retrieval_precision", "/metrics/retrieval/mean_precision", 0.9),
+        Floor::at_least("retrieval_recall", "/metrics/retrieval/mean_recall", 0.85),
     ]
 }
 
+/// The bound of the execution floor when the quick run executes episodes: the geometric
+/// imitator's mean Table 1 success at seed 1 was 0.75 (6 of 8 episodes) on 2026-12-22.
+pub const QUICK_EXEC_FLOOR: f64 = 0.6;
+
 /// The execution floor: the geometric imitator's mean success over tasks (Table 1) at least
-/// `bound`. Not among the defaults: it is switched on (`--exec-floor`) once the executor
-/// reaches a rate worth guarding.
+/// `bound`. `rpx-eval quick` adds it (at [`QUICK_EXEC_FLOOR`] unless `--exec-floor` says
+/// otherwise) whenever it runs episodes.
 pub fn exec_floor(bound: f64) -> Floor {
     Floor::at_least("exec_success_mean", "/execution/mean_success/geometric", bound)
 }
@@ -139,6 +144,6 @@ mod tests {
         assert!(check(&r, &[exec_floor(0.5)])[0].passed);
         // No geometric run (execution skipped): the floor fails rather than passing silently.
         assert!(!check(&serde_json::json!({ "execution": { "mean_success": {} } }), &[exec_floor(0.0)])[0].passed);
-        assert!(!quick_defaults().iter().any(|f| f.name == "exec_success_mean"), "off by default");
+        assert!(!quick_defaults().iter().any(|f| f.name == "exec_success_mean"), "added only when episodes run");
     }
 }

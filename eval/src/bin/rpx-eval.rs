@@ -11,7 +11,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
-use rpx_eval::floors::{apply_overrides, check, describe, exec_floor, quick_defaults, Checked};
+use rpx_eval::floors::{apply_overrides, check, describe, exec_floor, quick_defaults, Checked, QUICK_EXEC_FLOOR};
 use rpx_eval::run::{run, RunConfig};
 
 #[derive(Parser)]
@@ -96,8 +96,8 @@ struct RunArgs {
     /// The LLM's model name (named in the report).
     #[arg(long, requires = "llm_url")]
     llm_model: Option<String>,
-    /// Also require the geometric imitator's mean success over tasks to reach this (off by
-    /// default until the executor reaches it).
+    /// The geometric imitator's mean Table 1 success over tasks must reach this whenever
+    /// episodes run (default 0.6; 0 switches it off).
     #[arg(long)]
     exec_floor: Option<f64>,
     /// Keep the recording and index in this directory (default: a temporary one, removed).
@@ -162,8 +162,9 @@ fn run_mode(mut cfg: RunConfig, a: RunArgs) -> Result<bool> {
         rpx_sim::tasks::TaskKind::parse(t).map_err(|e| anyhow::anyhow!("{e}"))?;
     }
     let mut floors = quick_defaults();
-    if let Some(x) = a.exec_floor {
-        floors.push(exec_floor(x));
+    let exec_bound = a.exec_floor.unwrap_or(QUICK_EXEC_FLOOR);
+    if cfg.episodes > 0 && exec_bound > 0.0 {
+        floors.push(exec_floor(exec_bound));
     }
     apply_overrides(&mut floors, &a.floors)?;
     if let Some(w) = &a.work {
