@@ -183,7 +183,8 @@ pub struct Config {
     /// A push (not a wipe) whose clip ends with the hand still moving is followed through as
     /// if it slowed to rest over this long, s, by at most `push_follow_max` m
     /// ([`crate::gripper::follow_through`]; 0: off). On the `aligned` microwave scenes 0–9 of
-    /// `rpx-eval quick --seed 1` (true trajectories, true alignment) the demonstrated end left
+    /// `rpx-eval quick --seed 1` (true trajectories, true alignment; recorded while the chest
+    /// camera still had a 42° field, which ended the clips sooner) the demonstrated end left
     /// the door up to 16.5° open and closed it in 3 of 10; following through (0.6 s there:
     /// 4.4 cm) closed 7 (the others left at 5.5–8.4°, the check asks < 2.9°). On scenes 0–3 a
     /// fixed 3 cm closed 1 of 4, 5 cm 3 (a scratch build that appended a fixed distance).

@@ -28,8 +28,8 @@ pub const CHEST_CAMERA: &str = "chest_d455";
 /// The chest camera's vertical field of view (degrees): the D455's depth field is 87°×58°, and
 /// colour aligned to depth keeps its 58° vertical field at 640×480 (4:3, square pixels). (Its
 /// colour sensor sees 90°×65°, but pixels beyond the depth field carry no depth.) Wider than the
-/// head D415's 42°: a person standing at a microwave whose door swings towards them sees the
-/// whole oven, not a close-up of the door.
+/// head D415's 42°, which it had by mistake until 2026-12-22: the stabiliser sees more of the
+/// static room, and the hand stays in view until it has left the task.
 pub const CHEST_FOVY_DEG: f64 = 58.0;
 pub const CHEST_BODY: &str = "chest_mount";
 
