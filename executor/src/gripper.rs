@@ -388,47 +388,89 @@ pub fn end_at_lift_apex(poses: &mut Vec<GripperPose>, up: &Vector3<f64>) -> usiz
     dropped
 }
 
-/// Follow a push through where its clip was cut while the hand still moved: poses appended
-/// along the last motion (over the last two steps), as if the hand slowed uniformly from its
-/// last speed to rest over `follow_s` seconds (v·follow_s / 2), at most `max_distance`; none
-/// where the hand ended slower than `min_speed` (m/s). `times` are the poses' times (s). A
-/// clip ends with the last frame that shows the hand, and a person closing a door leaves
-/// their own chest camera's view before the door shuts (the simulated microwave's clips end
-/// with the hand 3–4 cm short of the closed door), so the demonstrated end is not the push's.
-/// Returns the distance added (m).
+/// Keep a push at the height it works at: drop the leading and trailing poses more than `drop`
+/// (m) below the path's median height along `up`, and return how many went at each end. A
+/// person pushing a door shut raises the hand into their chest camera's view from below and
+/// lowers it out of view again afterwards; the push is the part at the door, the robot's own
+/// approach replaces the rise, and the fall — back towards the robot's base — only folds the
+/// arm into itself. A push along the table keeps every pose (nothing is below its median).
 ///
 /// ```
 /// use rpx_core::geometry::Pose;
-/// use rpx_executor::gripper::{follow_through, GripperPose};
-/// let at = |x: f64| GripperPose { pose: Pose::from_parts(nalgebra::Vector3::new(x, 0.0, 0.2).into(), Default::default()), opening: 0.0 };
-/// // Still moving at 0.15 m/s along +x when the clip ends.
-/// let mut push = vec![at(0.60), at(0.61), at(0.62), at(0.63)];
-/// let added = follow_through(&mut push, &[0.0, 0.0667, 0.1333, 0.2], 0.6, 0.02, 0.06);
-/// assert!((added - 0.045).abs() < 1e-3 && (push.last().unwrap().pose.translation.x - 0.675).abs() < 1e-3);
+/// use rpx_executor::gripper::{keep_working_height, GripperPose};
+/// let at = |x: f64, z: f64| GripperPose { pose: Pose::translation(x, 0.0, z), opening: 0.0 };
+/// let mut push = vec![at(0.5, 0.0), at(0.55, 0.22), at(0.6, 0.24), at(0.65, 0.24), at(0.7, 0.25), at(0.68, 0.28), at(0.6, 0.05)];
+/// assert_eq!(keep_working_height(&mut push, &nalgebra::Vector3::z(), 0.03), (1, 1));
+/// assert_eq!(push.len(), 5);
 /// ```
-pub fn follow_through(poses: &mut Vec<GripperPose>, times: &[f64], follow_s: f64, min_speed: f64, max_distance: f64) -> f64 {
-    let n = poses.len();
-    if n < 3 || times.len() != n {
-        return 0.0;
+pub fn keep_working_height(poses: &mut Vec<GripperPose>, up: &Vector3<f64>, drop: f64) -> (usize, usize) {
+    if poses.is_empty() {
+        return (0, 0);
     }
-    let last = poses[n - 1];
-    let step = last.pose.translation.vector - poses[n - 3].pose.translation.vector;
-    let dt = times[n - 1] - times[n - 3];
-    if !(dt > 0.0) || step.norm() < 1e-6 {
-        return 0.0;
-    }
-    let speed = step.norm() / dt;
-    if speed < min_speed {
-        return 0.0;
-    }
-    let distance = (0.5 * speed * follow_s).min(max_distance);
-    let dir = step / step.norm();
-    // Uniform deceleration: the distance covered by time t of T is d·(1 − (1 − t/T)²).
+    let height = |g: &GripperPose| g.pose.translation.vector.dot(up);
+    let mut heights: Vec<f64> = poses.iter().map(height).collect();
+    heights.sort_by(f64::total_cmp);
+    let floor = heights[heights.len() / 2] - drop;
+    let at_work = |g: &GripperPose| height(g) >= floor;
+    let (Some(first), Some(last)) = (poses.iter().position(at_work), poses.iter().rposition(at_work)) else { return (0, 0) };
+    let dropped = (first, poses.len() - 1 - last);
+    poses.truncate(last + 1);
+    poses.drain(..first);
+    dropped
+}
+
+/// End a push at its farthest reach: drop the poses after the one farthest from the first, and
+/// return how many went. The person draws the hand back once the door is shut or the object
+/// is where it goes; the task is done at the reach, and the rest is their retreat.
+///
+/// ```
+/// use rpx_core::geometry::Pose;
+/// use rpx_executor::gripper::{end_at_push_reach, GripperPose};
+/// let at = |x: f64| GripperPose { pose: Pose::translation(x, 0.0, 0.2), opening: 0.0 };
+/// let mut push = vec![at(0.40), at(0.50), at(0.64), at(0.60), at(0.54)];
+/// assert_eq!(end_at_push_reach(&mut push), 2);
+/// assert_eq!(push.last().unwrap().pose.translation.x, 0.64);
+/// ```
+pub fn end_at_push_reach(poses: &mut Vec<GripperPose>) -> usize {
+    let Some(first) = poses.first().map(|g| g.pose.translation.vector) else { return 0 };
+    let far = (0..poses.len()).fold(0, |best, i| {
+        if (poses[i].pose.translation.vector - first).norm() > (poses[best].pose.translation.vector - first).norm() {
+            i
+        } else {
+            best
+        }
+    });
+    let dropped = poses.len() - 1 - far;
+    poses.truncate(far + 1);
+    dropped
+}
+
+/// Push on past the demonstrated end by `distance` (m) along the push's final direction (from
+/// the last pose at least `span` m of straight distance before the end), in 6 even steps, the
+/// gripper's orientation and opening kept; returns the distance added (0 when the whole path
+/// lies within `span` of its end). The hand tracker's joints lie inside the hand, behind the
+/// skin that touches the door, and the gripper pushes with its fingertips: on the simulated
+/// microwave the demonstrated reach (after [`end_at_push_reach`]) stopped 3–4 cm short of the
+/// closed door face. A real door's latch wants the same push past where the hand stopped.
+///
+/// ```
+/// use rpx_core::geometry::Pose;
+/// use rpx_executor::gripper::{push_through, GripperPose};
+/// let at = |x: f64| GripperPose { pose: Pose::translation(x, 0.0, 0.2), opening: 0.0 };
+/// let mut push = vec![at(0.50), at(0.55), at(0.60), at(0.62), at(0.63)];
+/// assert_eq!(push_through(&mut push, 0.05, 0.05), 0.05);
+/// assert_eq!(push.len(), 11);
+/// assert!((push.last().unwrap().pose.translation.x - 0.68).abs() < 1e-12);
+/// ```
+pub fn push_through(poses: &mut Vec<GripperPose>, span: f64, distance: f64) -> f64 {
+    let Some(last) = poses.last().copied() else { return 0.0 };
+    let end = last.pose.translation.vector;
+    let Some(from) = poses.iter().rev().map(|g| g.pose.translation.vector).find(|p| (end - p).norm() >= span) else { return 0.0 };
+    let dir = (end - from).normalize();
     let steps = 6;
     for k in 1..=steps {
-        let f = k as f64 / steps as f64;
         let mut g = last;
-        g.pose.translation.vector += dir * distance * (1.0 - (1.0 - f).powi(2));
+        g.pose.translation.vector += dir * distance * k as f64 / steps as f64;
         poses.push(g);
     }
     distance
@@ -551,24 +593,24 @@ mod tests {
     use rpx_core::hand::Handedness;
 
     #[test]
-    fn follow_through_only_where_the_hand_still_moved() {
-        let at = |x: f64, y: f64| GripperPose { pose: Pose::from_parts(Vector3::new(x, y, 0.2).into(), UnitQuaternion::identity()), opening: 0.0 };
-        let times = [0.0, 0.1, 0.2, 0.3];
-        // Came to rest: nothing added.
-        let mut rest = vec![at(0.5, 0.0), at(0.55, 0.0), at(0.5505, 0.0), at(0.551, 0.0)];
-        assert_eq!(follow_through(&mut rest, &times, 0.6, 0.02, 0.06), 0.0);
-        assert_eq!(rest.len(), 4);
-        // Moving at 0.5 m/s along (1, 1)/√2: capped at 6 cm, along the motion, slowing down.
-        let mut fast = vec![at(0.5, 0.0), at(0.535, 0.035), at(0.57, 0.07), at(0.605, 0.105)];
-        let added = follow_through(&mut fast, &times, 0.6, 0.02, 0.06);
-        assert!((added - 0.06).abs() < 1e-12, "{added}");
-        let end = fast.last().unwrap().pose.translation.vector - Vector3::new(0.605, 0.105, 0.2);
-        assert!((end.norm() - 0.06).abs() < 1e-9 && (end.x - end.y).abs() < 1e-9, "{end:?}");
-        let steps: Vec<f64> = fast[3..].windows(2).map(|w| (w[1].pose.translation.vector - w[0].pose.translation.vector).norm()).collect();
-        assert!(steps.windows(2).all(|w| w[1] < w[0]), "decelerates: {steps:?}");
-        assert!(fast[4..].iter().all(|g| g.pose.rotation == fast[3].pose.rotation && g.opening == 0.0));
-        // Times that do not match the poses: left alone.
-        assert_eq!(follow_through(&mut fast.clone(), &times[..2], 0.6, 0.02, 0.06), 0.0);
+    fn a_push_ends_at_its_reach_at_its_working_height_and_pushes_on() {
+        let at = |x: f64, y: f64, z: f64| GripperPose { pose: Pose::from_parts(Vector3::new(x, y, z).into(), UnitQuaternion::identity()), opening: 0.0 };
+        // Up into view, along the door's arc to x = 0.64, a lift and a draw back, down out of view.
+        let mut path = vec![at(0.38, 0.27, 0.02), at(0.40, 0.30, 0.19), at(0.43, 0.25, 0.165), at(0.50, 0.11, 0.165), at(0.60, 0.03, 0.165), at(0.64, 0.016, 0.165), at(0.62, 0.02, 0.17), at(0.54, 0.04, 0.21), at(0.53, 0.0, 0.05)];
+        assert_eq!(keep_working_height(&mut path, &Vector3::z(), 0.03), (1, 1));
+        assert_eq!(end_at_push_reach(&mut path), 2);
+        assert_eq!(path.last().unwrap().pose.translation.vector, Vector3::new(0.64, 0.016, 0.165));
+        // On along the direction from the last pose at least 5 cm back (x = 0.50; the one at
+        // x = 0.60 is 4.2 cm back), level and with the gripper as it was.
+        assert_eq!(push_through(&mut path, 0.05, 0.05), 0.05);
+        let added = path.last().unwrap().pose.translation.vector - Vector3::new(0.64, 0.016, 0.165);
+        let dir = Vector3::new(0.14, -0.094, 0.0).normalize();
+        assert!((added - dir * 0.05).norm() < 1e-12, "{added:?}");
+        assert!(path.iter().all(|g| g.pose.rotation == UnitQuaternion::identity() && g.opening == 0.0));
+        // A path shorter than the span: nothing added.
+        let mut short = vec![at(0.6, 0.0, 0.2), at(0.62, 0.0, 0.2)];
+        assert_eq!(push_through(&mut short, 0.05, 0.05), 0.0);
+        assert_eq!(short.len(), 2);
     }
 
     proptest::proptest! {

@@ -15,8 +15,9 @@
 //! level ([`crate::gripper::tilt_up`]), its jaws levelled ([`crate::gripper::level_jaws`]) and
 //! centred on the object the live depth shows under them ([`crate::grasp_centring`]), its reach
 //! replaced by a straight approach from `grasp_standoff` back
-//! ([`crate::gripper::approach_along_axis`]); a push whose clip ends with the hand still
-//! moving is followed through ([`crate::gripper::follow_through`], also an addition); the
+//! ([`crate::gripper::approach_along_axis`]); a push is kept at the height it works at up to
+//! its farthest reach and pushed on past it ([`crate::gripper::keep_working_height`],
+//! [`crate::gripper::end_at_push_reach`], [`crate::gripper::push_through`], additions); the
 //! gripper trajectory takes the half-turn-equivalent
 //! orientation nearer the wrist ([`crate::gripper::nearer_half_turn`]), wiping points the
 //! fingers down onto the palm's middle ([`crate::gripper::point_down`],
@@ -180,18 +181,17 @@ pub struct Config {
     /// as demonstrated.
     pub pick_min_steepness: Option<f64>,
     pub centring: crate::grasp_centring::CentringParams,
-    /// A push (not a wipe) whose clip ends with the hand still moving is followed through as
-    /// if it slowed to rest over this long, s, by at most `push_follow_max` m
-    /// ([`crate::gripper::follow_through`]; 0: off). On the `aligned` microwave scenes 0–9 of
-    /// `rpx-eval quick --seed 1` (true trajectories, true alignment; recorded while the chest
-    /// camera still had a 42° field, which ended the clips sooner) the demonstrated end left
-    /// the door up to 16.5° open and closed it in 3 of 10; following through (0.6 s there:
-    /// 4.4 cm) closed 7 (the others left at 5.5–8.4°, the check asks < 2.9°). On scenes 0–3 a
-    /// fixed 3 cm closed 1 of 4, 5 cm 3 (a scratch build that appended a fixed distance).
-    pub push_follow_s: f64,
-    pub push_follow_max: f64,
-    /// … where the hand ended faster than this, m/s (slower: it had come to rest).
-    pub push_follow_min_speed: f64,
+    /// A push (not a wipe), ended at its farthest reach, is pushed on this far past it along its
+    /// final direction ([`crate::gripper::push_through`]), m (0: not). On the `aligned`
+    /// microwave scenes 0–9 of `rpx-eval quick --seed 1` (true trajectories, true alignment)
+    /// the reach alone closed the door in 4 of 10, 3 cm more in 8, 5 cm in 10 (and in 9 of 10 of
+    /// the recording made while the chest camera still had a 42° field); picked on those scenes,
+    /// not held out. Drawn back along the hand's path instead, the gripper dragged the shut
+    /// door open again by 6–17° (1 of 10 closed).
+    pub push_through_m: f64,
+    /// A push (not a wipe) keeps only the poses from the first to the last within this of its
+    /// median height ([`crate::gripper::keep_working_height`]), m; 0: all of them.
+    pub push_working_drop: f64,
 }
 
 impl Default for Config {
@@ -230,9 +230,8 @@ impl Default for Config {
             level_max_tilt: 45f64.to_radians(),
             pick_min_steepness: Some(80f64.to_radians()),
             centring: Default::default(),
-            push_follow_s: 0.6,
-            push_follow_max: 0.06,
-            push_follow_min_speed: 0.02,
+            push_through_m: 0.05,
+            push_working_drop: 0.03,
         }
     }
 }
@@ -535,25 +534,30 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
         .collect();
     // The person's hand comes into view and leaves it from below the table's edge: that part is
     // not the task, and the robot's own approach replaces it (safety::trim_under_table).
-    let (trimmed_start, mut trimmed_end) = crate::safety::trim_under_table(&mut in_base, &table, cfg.under_table_trim);
+    let (mut trimmed_start, mut trimmed_end) = crate::safety::trim_under_table(&mut in_base, &table, cfg.under_table_trim);
     if interaction == Interaction::Grasp {
         trimmed_end += crate::gripper::end_at_lift_apex(&mut in_base, &table.normal.into_inner());
     }
-    // A push cut off by its clip while the hand still moved is followed through
-    // (gripper::follow_through; an addition to the paper's mapping).
-    let followed = if interaction == Interaction::Push && !wipe && cfg.push_follow_s > 0.0 {
-        let times: Vec<f64> = imitation.times_s.iter().skip(trimmed_start).take(in_base.len()).copied().collect();
-        crate::gripper::follow_through(&mut in_base, &times, cfg.push_follow_s, cfg.push_follow_min_speed, cfg.push_follow_max)
-    } else {
-        0.0
-    };
+    // A push (not a wipe) is the part at the height it works at, up to its farthest reach
+    // (gripper::keep_working_height, gripper::end_at_push_reach; additions to the paper's
+    // mapping, as is the follow-through below).
+    let push = interaction == Interaction::Push && !wipe;
+    if push {
+        if cfg.push_working_drop > 0.0 {
+            let (start, end) = crate::gripper::keep_working_height(&mut in_base, &table.normal.into_inner(), cfg.push_working_drop);
+            trimmed_start += start;
+            trimmed_end += end;
+        }
+        trimmed_end += crate::gripper::end_at_push_reach(&mut in_base);
+    }
+    let pushed = if push { crate::gripper::push_through(&mut in_base, 0.05, cfg.push_through_m) } else { 0.0 };
     // A grasp's jaws levelled, a pick-up steepened, the jaws centred on the live depth
     // (adapt_grasp; additions to the paper's mapping).
     let pick = retrieval.primitive.as_deref().is_some_and(is_pick_up);
     let adapted = if interaction == Interaction::Grasp {
         adapt_grasp(&mut in_base, obs, &table, cfg, pick)
-    } else if followed > 0.0 {
-        format!("; followed through {followed:.3} m past the clip's end (the hand still moving)")
+    } else if pushed > 0.0 {
+        format!("; pushed on {pushed:.3} m past the reach")
     } else {
         String::new()
     };
@@ -591,7 +595,7 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
         timer.done(
             "gripper",
             format!(
-                "{interaction:?}: {} poses ({trimmed_start} at the start and {trimmed_end} at the end under the table dropped{}) → {} waypoints{}; approach {steep_min:.0}° to {steep_max:.0}° below level; lowest point {:.3} m above the table, moved {:+.3} m{}, {clamped} poses laid onto it",
+                "{interaction:?}: {} poses ({trimmed_start} at the start and {trimmed_end} at the end dropped: under the table, past a lift's top, below a push's working height or past its reach{}) → {} waypoints{}; approach {steep_min:.0}° to {steep_max:.0}° below level; lowest point {:.3} m above the table, moved {:+.3} m{}, {clamped} poses laid onto it",
                 in_base.len(),
                 if reach > 0 { format!("; the reach's {reach} replaced by a {:.2} m straight approach along the gripper's axis{adapted}", cfg.grasp_standoff) } else { adapted.clone() },
                 dense.len(),
