@@ -96,7 +96,7 @@ struct RunArgs {
     /// The LLM's model name (named in the report).
     #[arg(long, requires = "llm_url")]
     llm_model: Option<String>,
-    /// The geometric imitator's mean Table 1 success over tasks must reach this whenever
+    /// The geometric imitator's mean Table 1 success over tasks must reach this whenever its
     /// episodes run (default 0.6; 0 switches it off).
     #[arg(long)]
     exec_floor: Option<f64>,
@@ -163,7 +163,7 @@ fn run_mode(mut cfg: RunConfig, a: RunArgs) -> Result<bool> {
     }
     let mut floors = quick_defaults();
     let exec_bound = a.exec_floor.unwrap_or(QUICK_EXEC_FLOOR);
-    if cfg.episodes > 0 && exec_bound > 0.0 {
+    if cfg.episodes > 0 && exec_bound > 0.0 && cfg.configs.iter().any(|c| c == "geometric") {
         floors.push(exec_floor(exec_bound));
     }
     apply_overrides(&mut floors, &a.floors)?;
