@@ -445,6 +445,10 @@ pub fn end_at_push_reach(poses: &mut Vec<GripperPose>) -> usize {
     dropped
 }
 
+/// How far back along a push its final direction is taken from ([`push_through`]), m: a few
+/// times the hand tracker's jitter, short of the door's arc turning.
+pub const PUSH_DIRECTION_SPAN: f64 = 0.05;
+
 /// Push on past the demonstrated end by `distance` (m) along the push's final direction (from
 /// the last pose at least `span` m of straight distance before the end), in 6 even steps, the
 /// gripper's orientation and opening kept; returns the distance added (0 when the whole path

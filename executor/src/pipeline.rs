@@ -186,8 +186,8 @@ pub struct Config {
     /// microwave scenes 0–9 of `rpx-eval quick --seed 1` (true trajectories, true alignment)
     /// the reach alone closed the door in 4 of 10, 3 cm more in 8, 5 cm in 10 (and in 9 of 10 of
     /// the recording made while the chest camera still had a 42° field); picked on those scenes,
-    /// not held out. Drawn back along the hand's path instead, the gripper dragged the shut
-    /// door open again by 6–17° (1 of 10 closed).
+    /// not held out. Kept to the clip's end instead (the person's retreat included), the plan
+    /// left the door 6–17° open (1 of 10 closed).
     pub push_through_m: f64,
     /// A push (not a wipe) keeps only the poses from the first to the last within this of its
     /// median height ([`crate::gripper::keep_working_height`]), m; 0: all of them.
@@ -540,7 +540,7 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
     }
     // A push (not a wipe) is the part at the height it works at, up to its farthest reach
     // (gripper::keep_working_height, gripper::end_at_push_reach; additions to the paper's
-    // mapping, as is the follow-through below).
+    // mapping, as is the push past the reach below).
     let push = interaction == Interaction::Push && !wipe;
     if push {
         if cfg.push_working_drop > 0.0 {
@@ -550,7 +550,7 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
         }
         trimmed_end += crate::gripper::end_at_push_reach(&mut in_base);
     }
-    let pushed = if push { crate::gripper::push_through(&mut in_base, 0.05, cfg.push_through_m) } else { 0.0 };
+    let pushed = if push { crate::gripper::push_through(&mut in_base, crate::gripper::PUSH_DIRECTION_SPAN, cfg.push_through_m) } else { 0.0 };
     // A grasp's jaws levelled, a pick-up steepened, the jaws centred on the live depth
     // (adapt_grasp; additions to the paper's mapping).
     let pick = retrieval.primitive.as_deref().is_some_and(is_pick_up);
