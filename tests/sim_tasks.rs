@@ -26,6 +26,7 @@ fn oracle_succeeds_and_doing_nothing_fails(kind: TaskKind) {
             .filter(|f| matches!(f, Fault::TableCollision { .. } | Fault::SelfCollision { .. } | Fault::DroppedObject { .. }))
             .collect();
         assert!(collisions.is_empty(), "{kind} seed {seed}: oracle faults {collisions:?}");
+        assert!(r.succeeded(), "{kind} seed {seed}: the oracle was obstructed: {:?}", r.obstruction());
         assert!(
             r.tracking_mean.is_finite() && r.tracking_mean <= r.tracking_max && r.tracking_max < 0.3,
             "{kind} seed {seed}: joint tracking mean {} max {} rad",
@@ -103,4 +104,28 @@ fn head_depth_back_projects_onto_the_can_top() {
         let err = (p - top).norm();
         assert!(err < 0.005, "seed {seed}: back-projected can top {p} is {err:.4} m from the true {top}");
     }
+}
+
+/// A gripper driven down through the table is stopped by it: the episode reports the
+/// obstruction and, whatever the task check says, no success (an arm swung into the microwave
+/// once knocked its door shut and counted).
+#[test]
+fn an_arm_the_table_stops_is_obstructed() {
+    use nalgebra::{Isometry3, Translation3};
+    use rpx_sim::episode::{plan_waypoints, OBSTRUCTED_RAD};
+    use rpx_sim::tasks::{gripper_down, Waypoint};
+    let task = TaskInstance::new(TaskKind::GraspCan, 0);
+    let w = task.build_world().unwrap();
+    let down = gripper_down(&w);
+    let [x, y] = task.xy;
+    let at = |z: f64, duration: f64| Waypoint { pose: Isometry3::from_parts(Translation3::new(x, y + 0.15, z), down), gripper: 1.0, duration };
+    // From above the table to 40 cm into it, beside the can.
+    let plan = plan_waypoints(&w, &[at(task.rest_z() + 0.25, 2.0), at(task.rest_z() - 0.40, 2.0), at(task.rest_z() - 0.40, 1.0)]).unwrap();
+    let r = run_episode(&task, &plan, &EpisodeOptions::default()).unwrap();
+    let (t, joint, error) = r.obstruction().unwrap_or_else(|| panic!("not obstructed: tracking max {} rad, faults {:?}", r.tracking_max, r.faults));
+    assert!(error > OBSTRUCTED_RAD && t > 0.0 && joint < 7, "{t} {joint} {error}");
+    assert!(!r.succeeded());
+    // Free motion is not: holding the ready pose lags by far less.
+    let idle = run_episode(&task, &Plan::hold(1.0), &EpisodeOptions::default()).unwrap();
+    assert!(idle.obstruction().is_none(), "{:?}", idle.faults);
 }

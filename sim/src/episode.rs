@@ -135,7 +135,17 @@ pub enum Fault {
     DroppedObject { t: f64, height: f64 },
     /// The IK of a scripted waypoint did not converge.
     IkFailed { waypoint: usize, position_error: f64 },
+    /// A joint lagged its commanded position by more than [`OBSTRUCTED_RAD`]: something in
+    /// the scene stopped the arm. Whatever the task check says then, it was not done by the
+    /// plan (an arm swung into the microwave can knock its door shut).
+    Obstructed { t: f64, joint: usize, error: f64 },
 }
+
+/// A joint this far from its commanded position (rad) is held back by the scene: the position
+/// servos follow a plan within the URDF's speed limits to under 0.02 rad in free motion and
+/// to 0.16 rad while pressing a wipe into the table; arms that struck the microwave lagged by
+/// 0.9–1.1 rad.
+pub const OBSTRUCTED_RAD: f64 = 0.5;
 
 /// Options of an episode run.
 #[derive(Debug, Clone, PartialEq)]
@@ -179,6 +189,21 @@ pub struct EpisodeReport {
     /// Simulated seconds and physics steps.
     pub sim_time: f64,
     pub steps: u64,
+}
+
+impl EpisodeReport {
+    /// The task check passed and the plan did it: no [`Fault::Obstructed`].
+    pub fn succeeded(&self) -> bool {
+        self.check.success && self.obstruction().is_none()
+    }
+
+    /// The first obstruction: time (s), joint and its lag (rad).
+    pub fn obstruction(&self) -> Option<(f64, usize, f64)> {
+        self.faults.iter().find_map(|f| match f {
+            Fault::Obstructed { t, joint, error } => Some((*t, *joint, *error)),
+            _ => None,
+        })
+    }
 }
 
 /// Run `plan` in the task's world (built from its seed).
@@ -230,6 +255,7 @@ pub fn run_in_world_observed(
     let mut limit_reported = [false; 7];
     let mut collided = false;
     let mut self_collided = false;
+    let mut obstructed = false;
     let robot_pair = |w: &World, a: usize, b: usize| w.is_robot_body(w.geom_body(a)) && w.is_robot_body(w.geom_body(b));
     // Robot–robot contacts present at rest (the base's collision geoms overlap by design).
     let at_rest: Vec<(usize, usize)> =
@@ -259,7 +285,11 @@ pub fn run_in_world_observed(
         w.step();
         task.update_progress(w, &mut progress, start_z);
         let (q, c) = (w.arm_qpos(), w.arm_target());
-        let e = (0..7).map(|i| (q[i] - c[i]).abs()).fold(0.0, f64::max);
+        let (worst, e) = (0..7).map(|i| (i, (q[i] - c[i]).abs())).fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
+        if !obstructed && e > OBSTRUCTED_RAD {
+            obstructed = true;
+            faults.push(Fault::Obstructed { t, joint: worst, error: e });
+        }
         sum += e;
         se += e * e;
         emax = emax.max(e);

@@ -62,11 +62,16 @@ impl Backend for SimBackend {
         } else {
             format!("; faults: {}", serde_json::to_string(&report.faults).unwrap_or_default())
         };
+        // A check passed by an arm the scene stopped (it struck the door shut) is no success.
+        let obstructed = match (report.check.success, report.obstruction()) {
+            (true, Some((t, j, e))) => format!(" — but not by the plan: joint {} lagged its command by {e:.2} rad at {t:.1} s (obstructed)", j + 1),
+            _ => String::new(),
+        };
         Ok(Outcome {
             backend: self.name().into(),
-            success: Some(report.check.success),
+            success: Some(report.succeeded()),
             detail: format!(
-                "{} seed {}: {} ({:.1} s simulated, joint tracking rms {:.4} rad){faults}",
+                "{} seed {}: {}{obstructed} ({:.1} s simulated, joint tracking rms {:.4} rad){faults}",
                 report.task, report.seed, report.check.detail, report.sim_time, report.tracking_rms
             ),
             output: None,
