@@ -452,10 +452,11 @@ pub const PUSH_DIRECTION_SPAN: f64 = 0.05;
 /// Push on past the demonstrated end by `distance` (m) along the push's final direction (from
 /// the last pose at least `span` m of straight distance before the end), in 6 even steps, the
 /// gripper's orientation and opening kept; returns the distance added (0 when the whole path
-/// lies within `span` of its end). The hand tracker's joints lie inside the hand, behind the
-/// skin that touches the door, and the gripper pushes with its fingertips: on the simulated
-/// microwave the demonstrated reach (after [`end_at_push_reach`]) stopped 3–4 cm short of the
-/// closed door face. A real door's latch wants the same push past where the hand stopped.
+/// lies within `span` of its end). On the simulated microwave the demonstrated reach (after
+/// [`end_at_push_reach`]) put the grip site 3–4 cm short of the closed door's face (0.643 m
+/// against 0.680 m along the base's x in scene 1), likely because the tracker's joints lie
+/// inside the hand, behind the skin that touched the door, and the gripper's fingertips are
+/// not where the hand's contact was.
 ///
 /// ```
 /// use rpx_core::geometry::Pose;
