@@ -411,8 +411,13 @@ pub fn keep_working_height(poses: &mut Vec<GripperPose>, up: &Vector3<f64>, drop
     let mut heights: Vec<f64> = poses.iter().map(height).collect();
     heights.sort_by(f64::total_cmp);
     let floor = heights[heights.len() / 2] - drop;
-    let at_work = |g: &GripperPose| height(g) >= floor;
-    let (Some(first), Some(last)) = (poses.iter().position(at_work), poses.iter().rposition(at_work)) else { return (0, 0) };
+    keep_span(poses, |g| height(g) >= floor)
+}
+
+/// Keep the poses from the first to the last that `keep` accepts (those between stay whatever
+/// they are), and return how many went at the start and at the end; all stay when none is.
+pub fn keep_span(poses: &mut Vec<GripperPose>, keep: impl Fn(&GripperPose) -> bool) -> (usize, usize) {
+    let (Some(first), Some(last)) = (poses.iter().position(&keep), poses.iter().rposition(&keep)) else { return (0, 0) };
     let dropped = (first, poses.len() - 1 - last);
     poses.truncate(last + 1);
     poses.drain(..first);
@@ -453,8 +458,8 @@ pub const PUSH_DIRECTION_SPAN: f64 = 0.05;
 /// the last pose at least `span` m of straight distance before the end), in 6 even steps, the
 /// gripper's orientation and opening kept; returns the distance added (0 when the whole path
 /// lies within `span` of its end). On the simulated microwave the demonstrated reach (after
-/// [`end_at_push_reach`]) put the grip site 3–4 cm short of the closed door's face (0.643 m
-/// against 0.680 m along the base's x in scene 1), likely because the tracker's joints lie
+/// [`end_at_push_reach`]) put the grip site 3–4 cm short of the closed door's face (at 0.643 m
+/// along the base's x in scene 1; the face at about 0.680 m), likely because the tracker's joints lie
 /// inside the hand, behind the skin that touched the door, and the gripper's fingertips are
 /// not where the hand's contact was.
 ///

@@ -288,14 +288,7 @@ pub fn fit_to_table(poses: &mut [crate::gripper::GripperPose], table: &Plane, ta
 /// assert_eq!(path.len(), 3);
 /// ```
 pub fn trim_under_table(poses: &mut Vec<crate::gripper::GripperPose>, table: &Plane, tolerance: f64) -> (usize, usize) {
-    let over = |g: &crate::gripper::GripperPose| lowest_gripper_height(g, table) >= -tolerance;
-    let (Some(first), Some(last)) = (poses.iter().position(over), poses.iter().rposition(over)) else {
-        return (0, 0);
-    };
-    let dropped = (first, poses.len() - 1 - last);
-    poses.truncate(last + 1);
-    poses.drain(..first);
-    dropped
+    crate::gripper::keep_span(poses, |g| lowest_gripper_height(g, table) >= -tolerance)
 }
 
 /// Raise each pose whose lowest gripper point ([`lowest_gripper_height`]) is below `target`

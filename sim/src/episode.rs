@@ -204,6 +204,12 @@ impl EpisodeReport {
             _ => None,
         })
     }
+
+    /// Why a passed task check does not count ("not by the plan: …"), when an obstruction voids it.
+    pub fn voided(&self) -> Option<String> {
+        let (t, joint, error) = self.obstruction().filter(|_| self.check.success)?;
+        Some(format!("not by the plan: joint {} lagged its command by {error:.2} rad at {t:.1} s (obstructed)", joint + 1))
+    }
 }
 
 /// Run `plan` in the task's world (built from its seed).

@@ -63,10 +63,7 @@ impl Backend for SimBackend {
             format!("; faults: {}", serde_json::to_string(&report.faults).unwrap_or_default())
         };
         // A check passed by an arm the scene stopped (it struck the door shut) is no success.
-        let obstructed = match (report.check.success, report.obstruction()) {
-            (true, Some((t, j, e))) => format!(" — but not by the plan: joint {} lagged its command by {e:.2} rad at {t:.1} s (obstructed)", j + 1),
-            _ => String::new(),
-        };
+        let obstructed = report.voided().map_or(String::new(), |why| format!(" — but {why}"));
         Ok(Outcome {
             backend: self.name().into(),
             success: Some(report.succeeded()),

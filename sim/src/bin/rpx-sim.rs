@@ -168,10 +168,10 @@ fn main() -> Result<()> {
             };
             println!("{}", serde_json::to_string_pretty(&r)?);
             // The JSON's check is the task's alone; an obstructed arm voids it (Fault::Obstructed).
-            let verdict = match (r.succeeded(), r.obstruction()) {
+            let verdict = match (r.succeeded(), r.voided()) {
                 (true, _) => "success".to_string(),
-                (false, Some((t, j, e))) if r.check.success => format!("failure: the check passed, but joint {} lagged its command by {e:.2} rad at {t:.1} s (obstructed)", j + 1),
-                _ => "failure".to_string(),
+                (false, Some(why)) => format!("failure: the check passed, but {why}"),
+                (false, None) => "failure".to_string(),
             };
             eprintln!("rpx-sim: {verdict} ({})", r.check.detail);
         }
