@@ -462,7 +462,7 @@ pub fn plan(task: &TaskInstance, facts: &dyn SceneFacts, person: &Person, timing
     Ok(Script { body, hand, joints, carry, wipe_cells, duration })
 }
 
-/// Signed distance from an upright capped cylinder (radius `r`, half height `h`, unit `axis`)
+/// Signed distance from a capped cylinder (radius `r`, half height `h`, along the unit `axis`)
 /// to the point `d` from its centre: negative inside.
 pub(crate) fn cylinder_distance(d: &Vector3<f64>, axis: &Vector3<f64>, r: f64, h: f64) -> f64 {
     let along = d.dot(axis);
