@@ -48,8 +48,8 @@ eval-quick: build
 # The full report (release build; about an hour on 2 cores): 8 tasks × 10 demos, Table 1 with 10
 # scene seeds per task, the ablations with 5.
 eval: setup
-	$(CARGO) build --release --bins
-	$(CARGO) run --release --quiet -p rpx-eval --bin rpx-eval -- full --seed 1 --out eval/ $(EVAL_ARGS)
+	$(CARGO) build --release --workspace --bins
+	$(CARGO) run --release --quiet -p rpx-eval --bin rpx-eval -- full --seed 1 --out eval/full/ $(EVAL_ARGS)
 
 clean:
 	$(CARGO) clean
