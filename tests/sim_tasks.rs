@@ -129,3 +129,26 @@ fn an_arm_the_table_stops_is_obstructed() {
     let idle = run_episode(&task, &Plan::hold(1.0), &EpisodeOptions::default()).unwrap();
     assert!(idle.obstruction().is_none(), "{:?}", idle.faults);
 }
+
+#[test]
+fn stacked_grasp_scenes_stand_the_object_on_a_box_the_oracle_lifts_it_from() {
+    use rpx_sim::tasks::STACK_SUPPORT_HEIGHT;
+    for kind in [TaskKind::GraspCan, TaskKind::GraspBeer, TaskKind::PickUpPhone] {
+        let seed = 1;
+        let flat = TaskInstance::new(kind, seed);
+        let task = flat.clone().stacked().unwrap();
+        assert!(task.is_stacked() && !flat.is_stacked());
+        assert!((task.rest_z() - flat.rest_z() - STACK_SUPPORT_HEIGHT).abs() < 1e-12);
+        // After settling, the object rests on the box, not on the table.
+        let w = task.build_world().unwrap();
+        let z = w.body_pose(w.body_id(task.object_body()).unwrap()).translation.z;
+        assert!((z - task.rest_z()).abs() < 0.005, "{kind}: object at z {z}, resting height {}", task.rest_z());
+        let r = run_episode(&task, &oracle_plan(&task).unwrap(), &EpisodeOptions::default()).unwrap();
+        assert!(r.succeeded(), "{kind} stacked: the oracle failed: {} {:?}", r.check.detail, r.faults);
+        let idle = run_episode(&task, &Plan::hold(1.0), &EpisodeOptions::default()).unwrap();
+        assert!(!idle.check.success, "{kind} stacked: holding still succeeded: {}", idle.check.detail);
+    }
+    // The fixtures and the marker spot have no stacked scene, and say so.
+    let e = TaskInstance::new(TaskKind::WipeMarker, 0).stacked().unwrap_err().to_string();
+    assert!(e.contains("wipe_marker") && e.contains("grasp_can, grasp_beer, pick_up_phone"), "{e}");
+}

@@ -111,6 +111,11 @@ pub const RACK_PUSH_TARGET: f64 = 0.01;
 pub const WIPE_CELLS: [usize; 2] = [10, 6];
 pub const WIPE_CELL: f64 = 0.01;
 
+/// Hard spatial generalisation (the paper's object on top of another object): a stacked scene
+/// stands the task object on a fixed box of this height (m) and footprint (half sizes, m).
+pub const STACK_SUPPORT_HEIGHT: f64 = 0.08;
+pub const STACK_SUPPORT_HALF: [f64; 2] = [0.09, 0.09];
+
 /// The randomised parameters of one task instance (all in the robot base frame).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TaskInstance {
@@ -126,6 +131,9 @@ pub struct TaskInstance {
     pub variant: usize,
     /// Distractor objects (x, y, kind index).
     pub distractors: Vec<[f64; 3]>,
+    /// Height (m) of the box the task object stands on ([`TaskInstance::stacked`]); 0 on the table.
+    #[serde(default)]
+    pub support_height: f64,
 }
 
 /// Progress the success check keeps during an episode (wipe: cells erased; light: latched).
@@ -214,7 +222,35 @@ impl TaskInstance {
                 }
             }
         }
-        Self { kind, seed, xy, yaw, initial_joint, variant, distractors }
+        Self { kind, seed, xy, yaw, initial_joint, variant, distractors, support_height: 0.0 }
+    }
+
+    /// The same scene with the task object on top of another object (a fixed box
+    /// [`STACK_SUPPORT_HEIGHT`] high): the paper's hard spatial generalisation, where the
+    /// demonstrations had it on the table. Only the free objects of the grasp tasks can stand on
+    /// one; the fixtures and the marker spot cannot.
+    pub fn stacked(mut self) -> Result<Self, SimError> {
+        if !self.is_grasp() {
+            return Err(SimError::Task {
+                task: self.kind.name().into(),
+                msg: format!(
+                    "no stacked scene: only the grasp tasks' objects stand on another object ({})",
+                    TaskKind::ALL.iter().filter(|k| TaskInstance::new(**k, 0).is_grasp()).map(|k| k.name()).collect::<Vec<_>>().join(", ")
+                ),
+            });
+        }
+        self.support_height = STACK_SUPPORT_HEIGHT;
+        Ok(self)
+    }
+
+    /// Whether the task object stands on another object ([`TaskInstance::stacked`]).
+    pub fn is_stacked(&self) -> bool {
+        self.support_height > 0.0
+    }
+
+    /// Height of the surface the task object stands on: the table top, or the support's top.
+    fn object_floor_z(&self) -> f64 {
+        TABLE_TOP_Z + self.support_height
     }
 
     /// Name of the task's main body (for poses in reports).
@@ -265,6 +301,8 @@ impl TaskInstance {
     /// The task's scene pieces.
     pub fn scene(&self) -> SceneXml {
         let z0 = TABLE_TOP_Z;
+        // The grasp objects stand on the support when stacked; fixtures stay on the table.
+        let zs = self.object_floor_z();
         let [x, y] = self.xy;
         let q = UnitQuaternion::from_euler_angles(0.0, 0.0, self.yaw);
         let quat = format!("{} {} {} {}", q.w, q.i, q.j, q.k);
@@ -279,7 +317,7 @@ impl TaskInstance {
   <geom name="can_top" type="cylinder" pos="0 0 0.0605" size="0.028 0.001" rgba="0.7 0.7 0.7 1" contype="0" conaffinity="0" mass="0.001"/>
 </body>
 "#,
-                    zc = z0 + 0.061
+                    zc = zs + 0.061
                 ));
             }
             TaskKind::GraspBeer => {
@@ -292,7 +330,7 @@ impl TaskInstance {
   <geom name="beer_label" type="cylinder" pos="0 0 0" size="0.0315 0.03" rgba="0.9 0.85 0.7 1" contype="0" conaffinity="0" mass="0.001"/>
 </body>
 "#,
-                    zc = z0 + 0.075
+                    zc = zs + 0.075
                 ));
             }
             TaskKind::PickUpPhone => {
@@ -303,7 +341,7 @@ impl TaskInstance {
   <geom name="phone_screen" type="box" pos="0 0 0.0091" size="0.032 0.068 0.0002" rgba="0.05 0.1 0.2 1" contype="0" conaffinity="0" mass="0.001"/>
 </body>
 "#,
-                    zc = z0 + 0.009
+                    zc = zs + 0.009
                 ));
             }
             TaskKind::OpenBox => {
@@ -395,6 +433,15 @@ impl TaskInstance {
 "#
                 ));
             }
+        }
+        if self.is_stacked() {
+            // A fixed box (no joint: it stays put when the gripper brushes it), yawed with the object.
+            let [hx, hy] = STACK_SUPPORT_HALF;
+            let hz = self.support_height / 2.0;
+            bodies.push_str(&format!(
+                "<body name=\"support\" pos=\"{x} {y} {}\" quat=\"{quat}\"><geom name=\"support_geom\" type=\"box\" size=\"{hx} {hy} {hz}\" rgba=\"0.55 0.35 0.45 1\" friction=\"1 0.005 0.0001\"/></body>\n",
+                z0 + hz
+            ));
         }
         for (i, d) in self.distractors.iter().enumerate() {
             let geom = match d[2] as usize {
@@ -532,7 +579,7 @@ impl TaskInstance {
 
     /// Resting height of the task object's origin.
     pub fn rest_z(&self) -> f64 {
-        TABLE_TOP_Z
+        self.object_floor_z()
             + match self.kind {
                 TaskKind::GraspCan => 0.061,
                 TaskKind::GraspBeer => 0.075,
@@ -551,6 +598,7 @@ impl TaskInstance {
         let mut v = Vec::new();
         match self.kind {
             TaskKind::GraspCan | TaskKind::GraspBeer | TaskKind::PickUpPhone => {
+                let z0 = self.object_floor_z();
                 let (gz, yaw) = match self.kind {
                     TaskKind::GraspCan => (z0 + 0.07, 0.0),
                     // High on the body, the pads' upper half on the shoulder: the hand then

@@ -32,6 +32,10 @@ enum Cmd {
         task: String,
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// The task object on top of another object (a fixed box; grasp tasks only): the
+        /// paper's hard spatial generalisation.
+        #[arg(long)]
+        stacked: bool,
         #[arg(short, long)]
         output: PathBuf,
         #[arg(long, default_value_t = 640)]
@@ -45,6 +49,10 @@ enum Cmd {
         task: String,
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// The task object on top of another object (a fixed box; grasp tasks only): the
+        /// paper's hard spatial generalisation.
+        #[arg(long)]
+        stacked: bool,
     },
     /// Run a joint plan (JSON of rpx_sim::episode::Plan) and print the episode report (JSON).
     Run {
@@ -52,6 +60,10 @@ enum Cmd {
         task: String,
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// The task object on top of another object (a fixed box; grasp tasks only): the
+        /// paper's hard spatial generalisation.
+        #[arg(long)]
+        stacked: bool,
         #[arg(long)]
         plan: PathBuf,
         /// Write head-camera snapshots of the episode here (PNG, named by plan time).
@@ -124,23 +136,29 @@ enum Cmd {
     },
 }
 
+/// The scene `task` randomised by `seed`, its object on a support when `stacked`.
+fn task_scene(task: &str, seed: u64, stacked: bool) -> Result<TaskInstance> {
+    let t = TaskInstance::new(TaskKind::parse(task)?, seed);
+    Ok(if stacked { t.stacked()? } else { t })
+}
+
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.cmd {
-        Cmd::Observe { task, seed, output, width, height } => {
-            let t = TaskInstance::new(TaskKind::parse(&task)?, seed);
+        Cmd::Observe { task, seed, stacked, output, width, height } => {
+            let t = task_scene(&task, seed, stacked)?;
             write_observation(&t, &output, width, height)
                 .with_context(|| format!("observing task {task} seed {seed}"))?;
             eprintln!("wrote {}", output.display());
         }
-        Cmd::Oracle { task, seed } => {
-            let t = TaskInstance::new(TaskKind::parse(&task)?, seed);
+        Cmd::Oracle { task, seed, stacked } => {
+            let t = task_scene(&task, seed, stacked)?;
             let plan = oracle_plan(&t)?;
             let r = run_episode(&t, &plan, &EpisodeOptions::default())?;
             println!("{}", serde_json::to_string_pretty(&r)?);
         }
-        Cmd::Run { task, seed, plan, snapshots, every, snapshot_size } => {
-            let t = TaskInstance::new(TaskKind::parse(&task)?, seed);
+        Cmd::Run { task, seed, stacked, plan, snapshots, every, snapshot_size } => {
+            let t = task_scene(&task, seed, stacked)?;
             let text = std::fs::read_to_string(&plan).with_context(|| format!("reading {}", plan.display()))?;
             let p: Plan = serde_json::from_str(&text).with_context(|| format!("{}: not a joint plan", plan.display()))?;
             let r = match snapshots {
