@@ -27,12 +27,18 @@ impl SimBackend {
         Ok(Self { task: TaskInstance::new(kind, seed) })
     }
 
+    /// The same scene with the task object on top of another object (rpx-sim's stacked scenes,
+    /// grasp tasks only): the paper's hard spatial generalisation.
+    pub fn stacked(self) -> Result<Self, BackendError> {
+        Ok(Self { task: self.task.stacked().map_err(|e| BackendError::Sim(e.to_string()))? })
+    }
+
     /// Render the scene's start state from the head camera as the live observation.
     pub fn observe(&self, width: u32, height: u32) -> Result<Observation, BackendError> {
         let (w, frame, cam) = render_observation(&self.task, width, height).map_err(|e| BackendError::Sim(e.to_string()))?;
         let rgb = image::RgbImage::from_raw(frame.width, frame.height, frame.rgb).ok_or_else(|| BackendError::Sim("rendered colour buffer has the wrong size".into()))?;
         Observation::new(
-            format!("sim scene {} seed {}", self.task.kind, self.task.seed),
+            format!("sim scene {} seed {}{}", self.task.kind, self.task.seed, if self.task.is_stacked() { " (stacked)" } else { "" }),
             rgb,
             frame.depth_m,
             cam.intrinsics(&w),

@@ -77,6 +77,10 @@ struct Cli {
     /// Seed of the scene's randomisation.
     #[arg(long, default_value_t = 0, requires = "scene")]
     seed: u64,
+    /// Stand the scene's task object on top of another object (a fixed box; grasp tasks only):
+    /// the paper's hard spatial generalisation, with demonstrations that had it on the table.
+    #[arg(long, requires = "scene")]
+    stacked: bool,
     /// A live observation recording (MCAP: one RGB-D frame, calibration, camera-to-base pose;
     /// `rpx-sim observe` writes one).
     #[arg(long)]
@@ -222,7 +226,10 @@ fn run(cli: Cli) -> Result<()> {
 
     #[cfg(feature = "sim")]
     let sim = match &cli.scene {
-        Some(task) => Some(rpx_executor::backend::sim::SimBackend::new(task, cli.seed).with_context(|| format!("--scene {task}"))?),
+        Some(task) => {
+            let s = rpx_executor::backend::sim::SimBackend::new(task, cli.seed).with_context(|| format!("--scene {task}"))?;
+            Some(if cli.stacked { s.stacked().with_context(|| format!("--scene {task} --stacked"))? } else { s })
+        }
         None => None,
     };
     #[cfg(not(feature = "sim"))]
