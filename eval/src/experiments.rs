@@ -46,6 +46,9 @@ pub struct ExecSpec {
     pub z: usize,
     pub index: PathBuf,
     pub dataset: String,
+    /// `rpx-exec --stacked`: the task object on top of another object (hard spatial generalisation).
+    #[serde(default)]
+    pub stacked: bool,
     /// Extra environment for rpx-exec (the LLM endpoint of KAT).
     #[serde(skip)]
     pub env: Vec<(String, String)>,
@@ -95,6 +98,9 @@ pub fn run_episode(exec: &Path, spec: &ExecSpec, task: &str, seed: u64, size: (u
     let mut c = Command::new(exec);
     c.arg(&command).arg("--index").arg(&spec.index).args(["--dataset", &spec.dataset, "--backend", "sim", "--scene", task, "--seed", &seed.to_string()]);
     c.args(["--width", &size.0.to_string(), "--height", &size.1.to_string(), "--imitate", &spec.imitate, "-z", &spec.z.to_string()]);
+    if spec.stacked {
+        c.arg("--stacked");
+    }
     for (k, v) in &spec.env {
         c.env(k, v);
     }
@@ -138,7 +144,7 @@ impl ConfigRun {
 /// Run `spec` on every task in `tasks` for scene seeds `seeds`; progress to stderr.
 pub fn run_config(exec: &Path, spec: &ExecSpec, tasks: &[String], seeds: &[u64], size: (u32, u32)) -> ConfigRun {
     run_config_with(spec, tasks, seeds, &|task, command, s| {
-        eprintln!("rpx-eval: [{}] rpx-exec {command:?} --scene {task} --seed {s} --imitate {} -z {}", spec.name, spec.imitate, spec.z);
+        eprintln!("rpx-eval: [{}] rpx-exec {command:?} --scene {task} --seed {s}{} --imitate {} -z {}", spec.name, if spec.stacked { " --stacked" } else { "" }, spec.imitate, spec.z);
         run_episode(exec, spec, task, s, size)
     })
 }
@@ -170,6 +176,22 @@ pub fn first_seeds(run: &ConfigRun, n: u64, spec: ExecSpec) -> ConfigRun {
         })
         .collect();
     ConfigRun::from_tasks(spec, tasks)
+}
+
+/// The configuration's rows of `tasks` only (in `tasks`' order; a task it did not run is left out).
+pub fn only_tasks(run: &ConfigRun, tasks: &[String], spec: ExecSpec) -> ConfigRun {
+    ConfigRun::from_tasks(spec, tasks.iter().filter_map(|t| run.task(t).cloned()).collect())
+}
+
+/// The hard spatial generalisation ablation: the grasp tasks' scenes with the object stood on
+/// another object (rpx-sim's stacked scenes; the demonstrations had it on the table), beside the
+/// same scene seeds with the object on the table.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct HardSpatial {
+    /// Height of the support the object stands on (m).
+    pub support_height_m: f64,
+    pub on_table: ConfigRun,
+    pub stacked: ConfigRun,
 }
 
 /// One point of the Z ablation.
@@ -342,7 +364,7 @@ mod tests {
     }
 
     fn spec(name: &str) -> ExecSpec {
-        ExecSpec { name: name.into(), description: String::new(), imitate: "geometric".into(), z: 10, index: "ix".into(), dataset: "d".into(), env: vec![] }
+        ExecSpec { name: name.into(), description: String::new(), imitate: "geometric".into(), z: 10, index: "ix".into(), dataset: "d".into(), stacked: false, env: vec![] }
     }
 
     #[test]

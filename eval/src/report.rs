@@ -268,7 +268,24 @@ fn execution_markdown(r: &Results) -> String {
     }
 
     let _ = writeln!(s, "\n### Ablation: hard spatial generalisation\n");
-    let _ = writeln!(s, "Not run: the simulated task scenes (rpx-sim, sim/src/tasks.rs) place every task object on the table; none stacks an object on another, so the paper's object-on-top-of-another case has no scene here.");
+    match &ex.hard_spatial {
+        None => {
+            let _ = writeln!(s, "Not run: it needs a grasp task (grasp_can, grasp_beer, pick_up_phone) among the executed ones, the geometric configuration and ablation trials > 0.");
+        }
+        Some(h) => {
+            let _ = writeln!(s, "The grasp tasks' scenes with the object stood on a fixed {:.0} cm box (`rpx-exec --stacked`, rpx-sim's stacked scenes), the same scene seeds 0..{} as on the table; every demonstration had the object on the table. Geometric R+X, Z = {}.\n", h.support_height_m * 100.0, c.ablation_trials, h.stacked.spec.z);
+            let _ = writeln!(s, "| task | on the table | on a box |\n|---|---|---|");
+            let cell = |r: Option<&crate::run::TaskExecution>| r.map_or("—".to_string(), |t| format!("{:.2} ({}/{})", t.success_rate, t.episodes.iter().filter(|e| e.outcome == "success").count(), t.episodes.len()));
+            for t in &h.stacked.tasks {
+                let _ = writeln!(s, "| {} | {} | {} |", t.task, cell(h.on_table.task(&t.task)), cell(Some(t)));
+            }
+            let _ = writeln!(s, "| **mean** | **{}** | **{}** |", rate(h.on_table.mean), rate(h.stacked.mean));
+            let failures: Vec<String> = h.stacked.tasks.iter().flat_map(|t| t.episodes.iter().filter(|e| e.outcome != "success").map(move |e| format!("{} seed {}: {}", t.task, e.scene_seed, e.detail.replace('|', "/")))).collect();
+            if !failures.is_empty() {
+                let _ = writeln!(s, "\nStacked episodes that failed: {}.", failures.join("; "));
+            }
+        }
+    }
 
     let _ = writeln!(s, "\n### Ablation: learning in succession\n");
     match &ex.succession {
@@ -521,7 +538,7 @@ mod tests {
     use crate::run::{Episode, Execution, Machine, RunConfig, TaskExecution};
 
     fn run(name: &str, rows: &[(&str, &[bool])]) -> ConfigRun {
-        let spec = ExecSpec { name: name.into(), description: format!("{name} config"), imitate: "geometric".into(), z: 10, index: "ix".into(), dataset: "synthetic".into(), env: vec![] };
+        let spec = ExecSpec { name: name.into(), description: format!("{name} config"), imitate: "geometric".into(), z: 10, index: "ix".into(), dataset: "synthetic".into(), stacked: false, env: vec![] };
         let tasks = rows
             .iter()
             .map(|(t, oks)| {
@@ -557,5 +574,18 @@ mod tests {
             assert!(md.contains(s), "missing {s:?}");
         }
         assert!(table1_markdown(&results(vec![])).is_empty());
+    }
+
+    #[test]
+    fn hard_spatial_sets_the_stacked_rows_beside_the_table_ones() {
+        let mut r = results(vec![run("geometric", &[("grasp_can", &[true, true])])]);
+        let md = markdown(&r, "rpx-eval quick --seed 1", &[]);
+        assert!(md.contains("Not run: it needs a grasp task"));
+        r.execution.hard_spatial = Some(crate::experiments::HardSpatial { support_height_m: 0.08, on_table: run("t", &[("grasp_can", &[true, true])]), stacked: run("s", &[("grasp_can", &[false, true])]) });
+        let md = markdown(&r, "rpx-eval quick --seed 1", &[]);
+        assert!(md.contains("stood on a fixed 8 cm box"), "{md}");
+        assert!(md.contains("| grasp_can | 1.00 (2/2) | 0.50 (1/2) |"), "{md}");
+        assert!(md.contains("| **mean** | **1.00** | **0.50** |"), "{md}");
+        assert!(md.contains("Stacked episodes that failed: grasp_can seed 0: d/x."), "{md}");
     }
 }

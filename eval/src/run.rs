@@ -19,7 +19,7 @@ use std::collections::BTreeMap;
 
 use crate::consistency::{keypoint_consistency, TaskSpread};
 use crate::evaluate::{evaluate_index, StageMetrics};
-use crate::experiments::{build_summary, first_seeds, run_config, run_config_with, stage_table, step_latency, ConfigRun, DistractorSplit, ExecSpec, StageTiming, StepLatency, Succession, ZPoint};
+use crate::experiments::{build_summary, first_seeds, only_tasks, run_config, run_config_with, stage_table, step_latency, ConfigRun, DistractorSplit, ExecSpec, HardSpatial, StageTiming, StepLatency, Succession, ZPoint};
 use crate::floors::Checked;
 use crate::language::{hard_language, LanguageResult};
 use crate::measure::run_measured;
@@ -231,6 +231,9 @@ pub struct Execution {
     pub mean_success: BTreeMap<String, f64>,
     pub z_ablation: Vec<ZPoint>,
     pub distractors: Vec<DistractorSplit>,
+    /// The grasp tasks with their object on top of another object (seeds 0..ablation_trials).
+    #[serde(default)]
+    pub hard_spatial: Option<HardSpatial>,
     pub succession: Option<Succession>,
     /// rpx-exec's per-step latency over every episode.
     pub latency: Vec<StepLatency>,
@@ -521,7 +524,7 @@ pub fn run(cfg: &RunConfig, work: Option<&Path>) -> Result<Results, RunError> {
     }
     results.timings.succession_s = t.elapsed().as_secs_f64();
 
-    let all: Vec<&ConfigRun> = results.execution.configs.iter().chain(results.execution.succession.iter().flat_map(|s| s.before.iter().chain(&s.after).chain(&s.new_tasks))).collect();
+    let all: Vec<&ConfigRun> = results.execution.configs.iter().chain(results.execution.hard_spatial.iter().map(|h| &h.stacked)).chain(results.execution.succession.iter().flat_map(|s| s.before.iter().chain(&s.after).chain(&s.new_tasks))).collect();
     results.execution.latency = step_latency(all.iter().copied());
     results.memory.exec_mb = all.iter().flat_map(|c| c.tasks.iter()).flat_map(|t| &t.episodes).filter_map(|e| e.max_rss_mb).reduce(f64::max);
     results.timings.total_s = started.elapsed().as_secs_f64();
@@ -533,7 +536,7 @@ fn execute(cfg: &RunConfig, exec: &Path, dir: &Path, oracle_dir: &Path, oracle_t
     let oracle_ok = oracle_truth.is_some();
     let size = (cfg.exec_width, cfg.exec_height);
     let seeds: Vec<u64> = (0..cfg.episodes as u64).collect();
-    let spec = |name: &str, description: &str, imitate: &str, index: &Path, z: usize| ExecSpec { name: name.into(), description: description.into(), imitate: imitate.into(), z, index: index.to_path_buf(), dataset: "synthetic".into(), env: vec![] };
+    let spec = |name: &str, description: &str, imitate: &str, index: &Path, z: usize| ExecSpec { name: name.into(), description: description.into(), imitate: imitate.into(), z, index: index.to_path_buf(), dataset: "synthetic".into(), stacked: false, env: vec![] };
     let main = dir.join("index");
     let mut names = cfg.configs.clone();
     if cfg.llm_url.is_some() && !names.iter().any(|n| n == "kat") {
@@ -600,6 +603,16 @@ fn execute(cfg: &RunConfig, exec: &Path, dir: &Path, oracle_dir: &Path, oracle_t
             };
             out.z_ablation.push(ZPoint::of(z, &run));
         }
+    }
+    // Hard spatial generalisation: the grasp tasks' objects stood on a box, geometric, the same
+    // seeds as on the table (those reuse the geometric configuration's episodes).
+    let grasps: Vec<String> = tasks.iter().filter(|t| TaskKind::parse(t).is_ok_and(|k| TaskInstance::new(k, 0).is_grasp())).cloned().collect();
+    if let (true, Some(g)) = (n > 0 && !grasps.is_empty(), out.config("geometric")) {
+        let table = spec("geometric-on-table", "R+X geometric, object on the table", "geometric", &main, g.spec.z);
+        let on_table = if n <= cfg.episodes as u64 { only_tasks(&first_seeds(g, n, table.clone()), &grasps, table) } else { run_config(exec, &table, &grasps, &(0..n).collect::<Vec<_>>(), size) };
+        let stacked = ExecSpec { stacked: true, ..spec("geometric-stacked", &format!("R+X geometric, object on a {:.0} cm box", rpx_sim::tasks::STACK_SUPPORT_HEIGHT * 100.0), "geometric", &main, g.spec.z) };
+        let stacked = run_config(exec, &stacked, &grasps, &(0..n).collect::<Vec<_>>(), size);
+        out.hard_spatial = Some(HardSpatial { support_height_m: rpx_sim::tasks::STACK_SUPPORT_HEIGHT, on_table, stacked });
     }
 }
 
@@ -699,7 +712,7 @@ fn succession(cfg: &RunConfig, sim: &Path, build_bin: &Path, exec: &Path, dir: &
     let seeds: Vec<u64> = (0..n).collect();
     let size = (cfg.exec_width, cfg.exec_height);
     let old = cfg.executed_tasks();
-    let spec = |name: &str, index: PathBuf| ExecSpec { name: name.into(), description: format!("R+X geometric, {name}"), imitate: "geometric".into(), z: 10, index, dataset: "synthetic".into(), env: vec![] };
+    let spec = |name: &str, index: PathBuf| ExecSpec { name: name.into(), description: format!("R+X geometric, {name}"), imitate: "geometric".into(), z: 10, index, dataset: "synthetic".into(), stacked: false, env: vec![] };
     // Before: Table 1's geometric episodes of the same seeds (the first index), else run them.
     s.before = Some(match exec_out.config("geometric").filter(|_| n <= cfg.episodes as u64) {
         Some(g) => first_seeds(g, n, spec("before (first batch only)", dir.join("index"))),
