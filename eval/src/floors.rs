@@ -41,8 +41,10 @@ impl Floor {
 /// field, captions v5) with a margin, not targets. Recording seeds 1 / 2 / 3 gave clip F1
 /// 0.970 / 0.955 / 0.921, ATE 0.22 / 1.18 / 0.68 cm and 0.09 / 0.60 / 0.31° (RMS), hand error
 /// 1.45 / 1.90 / 1.58 cm (mean), primitive accuracy 1.000 / 0.875 / 1.000, retrieval precision
-/// 1.00 on all three, recall 1.000 / 0.875 / 1.000. Issue 5's targets (F1 ≥ 0.95, ATE ≤ 1 cm /
-/// 1°, hand ≤ 1.5 cm) are met on seed 1, not yet on every recording.
+/// 1.00 on all three, recall 1.000 / 0.875 / 1.000. Retrieval recall's floor is issue 7's 0.9 on
+/// direct commands, which seed 2 (0.875) falls under: these floors guard
+/// seed 1. Issue 5's targets (F1 ≥ 0.95, ATE ≤ 1 cm / 1°, hand ≤ 1.5 cm) are met on seed 1, not
+/// yet on every recording.
 pub fn quick_defaults() -> Vec<Floor> {
     vec![
         Floor::at_least("clip_f1", "/metrics/segmentation/frame/f1", 0.90),
@@ -51,7 +53,7 @@ pub fn quick_defaults() -> Vec<Floor> {
         Floor::at_most("hand_mean_cm", "/metrics/hands/error_cm/mean", 2.2),
         Floor::at_least("primitive_accuracy", "/metrics/captions/accuracy", 0.75),
         Floor::at_least("retrieval_precision", "/metrics/retrieval/mean_precision", 0.9),
-        Floor::at_least("retrieval_recall", "/metrics/retrieval/mean_recall", 0.85),
+        Floor::at_least("retrieval_recall", "/metrics/retrieval/mean_recall", 0.9),
     ]
 }
 
