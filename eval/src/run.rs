@@ -606,7 +606,7 @@ fn execute(cfg: &RunConfig, exec: &Path, dir: &Path, oracle_dir: &Path, oracle_t
     }
     // Hard spatial generalisation: the grasp tasks' objects stood on a box, geometric, the same
     // seeds as on the table (those reuse the geometric configuration's episodes).
-    let grasps: Vec<String> = tasks.iter().filter(|t| TaskKind::parse(t).is_ok_and(|k| TaskInstance::new(k, 0).is_grasp())).cloned().collect();
+    let grasps: Vec<String> = tasks.iter().filter(|t| TaskKind::parse(t).is_ok_and(TaskKind::is_grasp)).cloned().collect();
     if let (true, Some(g)) = (n > 0 && !grasps.is_empty(), out.config("geometric")) {
         let table = spec("geometric-on-table", "R+X geometric, object on the table", "geometric", &main, g.spec.z);
         let on_table = if n <= cfg.episodes as u64 { only_tasks(&first_seeds(g, n, table.clone()), &grasps, table) } else { run_config(exec, &table, &grasps, &(0..n).collect::<Vec<_>>(), size) };

@@ -62,6 +62,11 @@ impl TaskKind {
         }
     }
 
+    /// Whether the task's object is free and must be held (a drop can happen).
+    pub fn is_grasp(self) -> bool {
+        matches!(self, TaskKind::GraspCan | TaskKind::GraspBeer | TaskKind::PickUpPhone)
+    }
+
     /// The language command a person would give.
     pub fn command(self) -> &'static str {
         match self {
@@ -235,7 +240,7 @@ impl TaskInstance {
                 task: self.kind.name().into(),
                 msg: format!(
                     "no stacked scene: only the grasp tasks' objects stand on another object ({})",
-                    TaskKind::ALL.iter().filter(|k| TaskInstance::new(**k, 0).is_grasp()).map(|k| k.name()).collect::<Vec<_>>().join(", ")
+                    TaskKind::ALL.iter().filter(|k| k.is_grasp()).map(|k| k.name()).collect::<Vec<_>>().join(", ")
                 ),
             });
         }
@@ -280,7 +285,7 @@ impl TaskInstance {
 
     /// Whether the task's object is free and must be held (a drop can happen).
     pub fn is_grasp(&self) -> bool {
-        matches!(self.kind, TaskKind::GraspCan | TaskKind::GraspBeer | TaskKind::PickUpPhone)
+        self.kind.is_grasp()
     }
 
     /// Where the wipe task's ink cells are (world frame), row-major.
