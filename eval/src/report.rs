@@ -63,6 +63,9 @@ pub fn markdown(r: &Results, command: &str, plots: &[(String, String)]) -> Strin
 
     if !r.floors.is_empty() {
         let _ = writeln!(s, "## Floors\n");
+        if r.config.mode == "full" {
+            let _ = writeln!(s, "The quick run's regression floors (set for its 4 tasks × 2 demos, `eval/src/floors.rs`), checked here for comparison: the full run reports them and fails on them only with `--floor` or `--exec-floor`.\n");
+        }
         for f in &r.floors {
             let _ = writeln!(s, "- {}", describe(f));
         }

@@ -27,7 +27,8 @@ enum Cmd {
     /// oracle) with 2 scene seeds per task; Z ablation and learning in succession with 1.
     Quick(RunArgs),
     /// The full report (`make eval`): 8 tasks × 10 demos; Table 1 with 10 scene seeds per task;
-    /// ablations with 5.
+    /// ablations with 5. The quick run's floors are reported, not enforced (they were set for
+    /// its 4 tasks × 2 demos), unless --floor or --exec-floor is given.
     Full(RunArgs),
     /// Check the floors of an existing results.json (exit 1 when one fails).
     Check {
@@ -194,7 +195,10 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let outcome = match cli.cmd {
         Cmd::Quick(a) => run_mode(RunConfig::quick(a.seed), a),
-        Cmd::Full(a) => run_mode(RunConfig::full(a.seed), a),
+        Cmd::Full(mut a) => {
+            a.no_floors |= a.floors.is_empty() && a.exec_floor.is_none();
+            run_mode(RunConfig::full(a.seed), a)
+        }
         Cmd::Check { results, floors: overrides, exec_floor: ef } => (|| {
             let text = std::fs::read_to_string(&results).with_context(|| format!("reading {}", results.display()))?;
             let value: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{} is not JSON", results.display()))?;
