@@ -156,7 +156,8 @@ impl Stage for Captions {
         //    press is no grasp); swing only while the held hand rises; a grip may be let go
         //    before the clip ends; pointing judged where the hand dwells.
         // 5: turns counted along the palm's plane (a door pushed and drawn back is no wipe).
-        5
+        // 6: a wipe needs four turns (describe::WIPE_TURNS), not three.
+        6
     }
     fn doc(&self) -> &'static str {
         "a caption and interaction type of each clip (the embedded describer, or a VLM over OpenAI-compatible HTTP)"
