@@ -25,7 +25,7 @@
 //! as a lid swung open); over all eight tasks (seeds 4 and 5, 2 demos each, 34 clips) 28/34
 //! (v3: 21/34; the rest: three phones and three fragments of box openings, as pushes).
 //! Captions v6 (a wipe needs four turns, not three), the full eval's 81 clips (8 tasks × 10
-//! demos, seed 1): 65/81 (v5: 53/81; the rest: box openings and phone pickups as pushes).
+//! demos, seed 1): 65/81 (v5: 53/81; the rest, as pushes: 8 box openings, 7 phone pickups, a can).
 //! Known confusions: a drawer pulled straight reads as a grasp; a wipe needs four turns along
 //! the palm's plane; a grasp whose aperture barely changes and whose fingers hardly curl (a phone
 //! pinched from above) goes unseen, and so does a fragment of a clip without the grip.
