@@ -19,7 +19,7 @@ help:
 	@echo "make test   - set up everything and run the whole test suite"
 	@echo "make bench  - run the benchmarks (prints tables)"
 	@echo "make eval-quick - stage metrics + a small sim Table 1 and ablations (eval/report.md); fails below the floors"
-	@echo "make eval   - the full report: 8 tasks, Table 1 with 10 trials per task, ablations (eval/report.md)"
+	@echo "make eval   - the full report: 8 tasks, Table 1 with 10 trials per task, ablations (eval/full/report.md)"
 	@echo "make setup  - install apt packages, Python environments and models into .rpx/ (cached)"
 
 setup:
