@@ -132,7 +132,7 @@ impl ConfigRun {
         let rates: Vec<f64> = tasks.iter().filter(|t| !t.episodes.is_empty()).map(|t| t.success_rate).collect();
         let ms = mean_std(&rates);
         let episodes = tasks.iter().map(|t| t.episodes.len()).sum();
-        let successes = tasks.iter().map(|t| t.episodes.iter().filter(|e| e.outcome == "success").count()).sum();
+        let successes = tasks.iter().map(TaskExecution::successes).sum();
         ConfigRun { spec, tasks, mean: ms.map(|m| m.0), std: ms.map(|m| m.1), episodes, successes }
     }
     /// The task's row.
@@ -156,8 +156,7 @@ pub fn run_config_with(spec: &ExecSpec, tasks: &[String], seeds: &[u64], episode
         .map(|task| {
             let command = TaskKind::parse(task).map(|k| k.command().to_string()).unwrap_or_else(|_| task.clone());
             let episodes: Vec<Episode> = seeds.iter().map(|&s| episode(task, &command, s)).collect();
-            let ok = episodes.iter().filter(|e| e.outcome == "success").count();
-            TaskExecution { task: task.clone(), command, success_rate: if episodes.is_empty() { 0.0 } else { ok as f64 / episodes.len() as f64 }, episodes }
+            TaskExecution::new(task.clone(), command, episodes)
         })
         .collect();
     ConfigRun::from_tasks(spec.clone(), rows)
@@ -170,9 +169,7 @@ pub fn first_seeds(run: &ConfigRun, n: u64, spec: ExecSpec) -> ConfigRun {
         .tasks
         .iter()
         .map(|t| {
-            let episodes: Vec<Episode> = t.episodes.iter().filter(|e| e.scene_seed < n).cloned().collect();
-            let ok = episodes.iter().filter(|e| e.outcome == "success").count();
-            TaskExecution { task: t.task.clone(), command: t.command.clone(), success_rate: if episodes.is_empty() { 0.0 } else { ok as f64 / episodes.len() as f64 }, episodes }
+            TaskExecution::new(t.task.clone(), t.command.clone(), t.episodes.iter().filter(|e| e.scene_seed < n).cloned().collect())
         })
         .collect();
     ConfigRun::from_tasks(spec, tasks)

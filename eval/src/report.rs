@@ -184,6 +184,11 @@ pub const PAPER_TABLE1: &[(&str, &str, f64)] = &[
 /// The paper's means over its 12 tasks: R+X, R3M-DiffLang, Octo.
 pub const PAPER_MEANS: [(&str, f64); 3] = [("R+X", 0.70), ("R3M-DiffLang", 0.55), ("Octo", 0.53)];
 
+/// A task row's cell: its success rate (successes/episodes), "—" when it did not run.
+fn success_cell(row: Option<&crate::run::TaskExecution>) -> String {
+    row.map_or("—".to_string(), |t| format!("{:.2} ({}/{})", t.success_rate, t.successes(), t.episodes.len()))
+}
+
 fn rate(v: Option<f64>) -> String {
     v.map_or("—".into(), |v| format!("{v:.2}"))
 }
@@ -210,15 +215,7 @@ pub fn table1_markdown(r: &Results) -> String {
         let p = paper(t);
         let _ = write!(s, "| {t} | {} | {} |", p.map_or("—", |p| p.1), rate(p.map(|p| p.2)));
         for c in &ex.configs {
-            match c.task(t) {
-                Some(row) => {
-                    let ok = row.episodes.iter().filter(|e| e.outcome == "success").count();
-                    let _ = write!(s, " {:.2} ({ok}/{}) |", row.success_rate, row.episodes.len());
-                }
-                None => {
-                    let _ = write!(s, " — |");
-                }
-            }
+            let _ = write!(s, " {} |", success_cell(c.task(t)));
         }
         let _ = writeln!(s);
     }
@@ -278,9 +275,8 @@ fn execution_markdown(r: &Results) -> String {
         Some(h) => {
             let _ = writeln!(s, "The grasp tasks' scenes with the object stood on a fixed {:.0} cm box (`rpx-exec --stacked`, rpx-sim's stacked scenes), the same scene seeds 0..{} as on the table; every demonstration had the object on the table. Geometric R+X, Z = {}.\n", h.support_height_m * 100.0, c.ablation_trials, h.stacked.spec.z);
             let _ = writeln!(s, "| task | on the table | on a box |\n|---|---|---|");
-            let cell = |r: Option<&crate::run::TaskExecution>| r.map_or("—".to_string(), |t| format!("{:.2} ({}/{})", t.success_rate, t.episodes.iter().filter(|e| e.outcome == "success").count(), t.episodes.len()));
             for t in &h.stacked.tasks {
-                let _ = writeln!(s, "| {} | {} | {} |", t.task, cell(h.on_table.task(&t.task)), cell(Some(t)));
+                let _ = writeln!(s, "| {} | {} | {} |", t.task, success_cell(h.on_table.task(&t.task)), success_cell(Some(t)));
             }
             let _ = writeln!(s, "| **mean** | **{}** | **{}** |", rate(h.on_table.mean), rate(h.stacked.mean));
             let failures: Vec<String> = h.stacked.tasks.iter().flat_map(|t| t.episodes.iter().filter(|e| e.outcome != "success").map(move |e| format!("{} seed {}: {}", t.task, e.scene_seed, e.detail.replace('|', "/")))).collect();
@@ -463,7 +459,8 @@ pub fn write_all(r: &Results, out: &Path, command: &str) -> Result<Vec<PathBuf>,
     std::fs::create_dir_all(out).map_err(io(out))?;
     let mut written = vec![];
     let json = out.join("results.json");
-    std::fs::write(&json, serde_json::to_vec_pretty(r).unwrap_or_default()).map_err(io(&json))?;
+    // Compact: the full run's per-frame metrics and episodes make 1.2 MB so, 2.3 MB indented.
+    std::fs::write(&json, serde_json::to_vec(r).unwrap_or_default()).map_err(io(&json))?;
     written.push(json);
 
     let mut plots = vec![];

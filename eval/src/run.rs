@@ -222,6 +222,18 @@ pub struct TaskExecution {
     pub success_rate: f64,
 }
 
+impl TaskExecution {
+    /// The row of `episodes`, with their success rate (0 without episodes).
+    pub fn new(task: String, command: String, episodes: Vec<Episode>) -> Self {
+        let rate = if episodes.is_empty() { 0.0 } else { episodes.iter().filter(|e| e.outcome == "success").count() as f64 / episodes.len() as f64 };
+        TaskExecution { task, command, episodes, success_rate: rate }
+    }
+    /// How many of its episodes succeeded.
+    pub fn successes(&self) -> usize {
+        self.episodes.iter().filter(|e| e.outcome == "success").count()
+    }
+}
+
 /// Everything executed: Table 1 per configuration and the ablations.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct Execution {
