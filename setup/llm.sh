@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The local LLM server for the KAT imitator (called by setup/setup.sh; safe to run on its own):
 #   $RPX_CACHE/wheels/llama_cpp_python-<version>-<key>/   the llama-cpp-python wheel, compiled ONCE
-#                          from its sdist (llama.cpp from source: about 15 min on 2 cores, niced),
+#                          from its sdist (llama.cpp from source: about 5 min on 2 cores, niced),
 #                          keyed by the version, the CMake flags, setup/llm-build.lock, the Python
 #                          version and the machine; build.log beside it
 #   .rpx/venv-llm          -> $RPX_CACHE/venv-llm-<hash>: that wheel + every pin of setup/llm.lock
@@ -67,7 +67,7 @@ else
     rm -rf "$CACHE/wheels/.build-"*  # left by an interrupted build (we hold the lock)
     TMP="$(mktemp -d "$CACHE/wheels/.build-$VERSION-$WKEY.XXXXXX")"
     LOG="$TMP/build.log"
-    echo "llm: compiling llama-cpp-python $VERSION (llama.cpp from source, ~15 min on 2 cores; log $LOG)"
+    echo "llm: compiling llama-cpp-python $VERSION (llama.cpp from source, ~5 min on 2 cores; log $LOG)"
     echo "llm: CMAKE_ARGS=$CMAKE_ARGS_LLM"
     "$PYTHON" -m venv "$TMP/venv"
     "$TMP/venv/bin/python" -m pip install -q --no-deps --disable-pip-version-check -r "$BUILD_LOCK"

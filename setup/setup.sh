@@ -145,7 +145,7 @@ fi
 
 # ---------------------------------------------------------------------------------------------
 if [[ -f "$SETUP/llm.sh" ]]; then
-    step llm "running setup/llm.sh (the KAT imitator's local LLM server; first time: compiles llama.cpp, ~15 min)"
+    step llm "running setup/llm.sh (the KAT imitator's local LLM server; first time: compiles llama.cpp, ~5 min on 2 cores)"
     bash "$SETUP/llm.sh"
 fi
 
