@@ -9,13 +9,14 @@
 //! Order: the live frame is described first (DINO at the index's input size), because
 //! retrieval ranks the command primitive's clips by how well they match it
 //! ([`crate::retrieve`]); the demonstrations are imitated on the live table
-//! ([`geometric::imitate_on_tables`]); a grasp closes where the hand's tip gap narrows
-//! ([`closure`]), and a pick-up is adapted to the 2F-85 — additions to the paper's mapping,
-//! each printed in the gripper step: tilted to come down at least `pick_min_steepness` below
-//! level ([`crate::gripper::tilt_up`]), its jaws levelled ([`crate::gripper::level_jaws`]) and
-//! centred on the object the live depth shows under them ([`crate::grasp_centring`]), its reach
-//! replaced by a straight approach from `grasp_standoff` back
-//! ([`crate::gripper::approach_along_axis`]); a push is kept at the height it works at up to
+//! ([`geometric::imitate_on_tables`]; a wipe's demonstrations are not averaged, their strokes
+//! being out of phase: the medoid one is carried, [`geometric::Combination::Medoid`]); a grasp
+//! closes where the hand's tip gap narrows ([`closure`]), and a pick-up is adapted to the
+//! 2F-85 — additions to the paper's mapping, each printed in the gripper step: tilted to come
+//! down at least `pick_min_steepness` below level ([`crate::gripper::tilt_up`]), its jaws
+//! levelled ([`crate::gripper::level_jaws`]) and centred on the object the live depth shows
+//! under them ([`crate::grasp_centring`]), its reach replaced by a straight approach from
+//! `grasp_standoff` back ([`crate::gripper::approach_along_axis`]); a push is kept at the height it works at up to
 //! its farthest reach and pushed on past it ([`crate::gripper::keep_working_height`],
 //! [`crate::gripper::end_at_push_reach`], [`crate::gripper::push_through`], additions); the
 //! gripper trajectory takes the half-turn-equivalent
@@ -103,6 +104,10 @@ pub struct Config {
     pub keypoints: KeypointParams,
     pub method: Method,
     pub geometric: geometric::GeometricParams,
+    /// How the geometric imitator combines the demonstrations; `None`: by the retrieved
+    /// primitive ([`geometric::Combination::Medoid`] for a wipe, else `geometric.combination`,
+    /// the weighted mean by default).
+    pub combine: Option<geometric::Combination>,
     /// KAT's prompt and retries; its workspace box is set from the safety box and the
     /// observation's camera-to-base calibration.
     pub kat: kat::KatParams,
@@ -201,6 +206,7 @@ impl Default for Config {
             keypoints: KeypointParams::default(),
             method: Method::Geometric,
             geometric: geometric::GeometricParams::default(),
+            combine: None,
             kat: kat::KatParams::default(),
             llm: None,
             gripper: GripperParams::default(),
@@ -468,6 +474,7 @@ fn imitate_steps(index: &Index, models: &Models, obs: &Observation, command: &st
     // 3. Imitate.
     let lp = LivePoints { points: live.iter().map(|l| l.point).collect(), weights: live.iter().map(|l| l.weight).collect() };
     let mut llm_note = String::new();
+    let mut medoid = false;
     let imitation = match cfg.method {
         Method::Geometric => {
             // The tables under the clips' first frames and under the live frame align the
@@ -483,7 +490,15 @@ fn imitate_steps(index: &Index, models: &Models, obs: &Observation, command: &st
             let c2b = obs.camera_to_base;
             let n_cam = c2b.rotation.inverse() * tb;
             let live_table = Plane { normal: nalgebra::Unit::new_normalize(n_cam), offset: table.offset - tb.dot(&c2b.translation.vector) };
-            geometric::imitate_on_tables(&demos, &lp, &geometric::Tables { demos: demo_tables, live: live_table }, &cfg.geometric)?
+            // A wipe's strokes are out of phase between demonstrations: carry one, not their mean.
+            let combination = match cfg.combine {
+                Some(c) => c,
+                None if retrieval.is_wipe() => geometric::Combination::Medoid,
+                None => cfg.geometric.combination,
+            };
+            medoid = combination == geometric::Combination::Medoid;
+            let params = geometric::GeometricParams { combination, ..cfg.geometric.clone() };
+            geometric::imitate_on_tables(&demos, &lp, &geometric::Tables { demos: demo_tables, live: live_table }, &params)?
         }
         Method::Kat => {
             let llm = cfg.llm.as_ref().ok_or(ImitateError::Kat(kat::KatError::NoServer))?;
@@ -499,7 +514,11 @@ fn imitate_steps(index: &Index, models: &Models, obs: &Observation, command: &st
         }
         Method::Replay => replay::imitate(&demos, &lp)?,
     };
-    let used = imitation.fits.iter().filter(|f| f.rejected.is_none()).count();
+    let accepted = imitation.fits.iter().filter(|f| f.rejected.is_none()).count();
+    let used = match imitation.fits.iter().find(|f| f.weight > 0.0) {
+        Some(f) if medoid => format!("1 ({}, the medoid of {accepted} accepted: strokes are not averaged)", f.label),
+        _ => accepted.to_string(),
+    };
     let rejected: Vec<String> = imitation.fits.iter().filter_map(|f| f.rejected.as_ref().map(|r| format!("{}: {r}", f.label))).collect();
     let rejected = if rejected.is_empty() { String::new() } else { format!("; rejected {}", rejected.join("; ")) };
     timer.done("imitate", format!("{used} of {} demonstrations combined, {} hand poses{rejected}{llm_note}", imitation.fits.len(), imitation.hands.len()));
@@ -517,7 +536,7 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
         (None, Some(p)) => interaction_for_primitive(p).ok_or_else(|| ExecError::Gripper(format!("the retrieved clips' primitive {p:?} maps to no gripper behaviour; give --interaction grasp|press|push")))?,
         (None, None) => return Err(ExecError::Gripper("the retrieved clips have no primitive; give --interaction grasp|press|push".into())),
     };
-    let wipe = retrieval.primitive.as_deref() == Some("wipe");
+    let wipe = retrieval.is_wipe();
     let mut mapped = hands_to_gripper(&imitation.hands, interaction, &cfg.gripper).map_err(|e| ExecError::Gripper(e.to_string()))?;
     if wipe {
         // Wiping is done with the flat of the hand: the contact is the palm's middle.

@@ -143,6 +143,13 @@ pub struct Retrieval {
     pub candidates: Vec<RetrievedClip>,
 }
 
+impl Retrieval {
+    /// Whether the clips show wiping (back-and-forth strokes), which the later steps treat apart.
+    pub fn is_wipe(&self) -> bool {
+        self.primitive.as_deref() == Some("wipe")
+    }
+}
+
 /// Why retrieval found nothing to imitate.
 #[derive(Debug, thiserror::Error)]
 pub enum RetrieveError {

@@ -17,7 +17,7 @@ use clap::{Parser, ValueEnum};
 use rpx_core::index::Index;
 use rpx_executor::backend::{dry_run::DryRun, Backend};
 use rpx_executor::gripper::Interaction;
-use rpx_executor::imitate::Method;
+use rpx_executor::imitate::{geometric, Method};
 use rpx_executor::observation::Observation;
 use rpx_executor::pipeline::{plan_command, Config, Models, Step};
 
@@ -42,6 +42,16 @@ enum ImitateKind {
     /// Baseline for the evaluation: the best-retrieved demo's hand trajectory replayed in the
     /// live camera frame without keypoint alignment.
     Replay,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum CombineKind {
+    /// By the retrieved primitive: medoid for a wipe, mean otherwise.
+    Auto,
+    /// Resampled in time, outliers rejected, averaged by fit confidence.
+    Mean,
+    /// The one demonstration nearest the others, carried alone (strokes kept in phase).
+    Medoid,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -125,6 +135,10 @@ struct Cli {
     /// whatever the name; others want a name their /v1/models lists).
     #[arg(long, env = "RPX_LLM_MODEL", default_value = "default")]
     llm_model: String,
+    /// How --imitate geometric combines the demonstrations: a wipe's strokes are out of phase
+    /// between demonstrations and a mean cancels them, so auto carries the medoid one for wipes.
+    #[arg(long, value_enum, default_value_t = CombineKind::Auto)]
+    combine: CombineKind,
     /// KAT: trajectory steps the LLM writes.
     #[arg(long, default_value_t = 10)]
     kat_steps: usize,
@@ -288,6 +302,11 @@ fn run(cli: Cli) -> Result<()> {
         InteractionKind::Press => Interaction::Press,
         InteractionKind::Push => Interaction::Push,
     });
+    cfg.combine = match cli.combine {
+        CombineKind::Auto => None,
+        CombineKind::Mean => Some(geometric::Combination::WeightedMean),
+        CombineKind::Medoid => Some(geometric::Combination::Medoid),
+    };
     cfg.table_height = cli.table_height;
     cfg.table_margin = cli.table_margin;
     cfg.gripper.wrap_grasps = cli.wrap_grasps;

@@ -30,6 +30,14 @@
 //! kept), and the rest are **averaged**, weighted by support / (rms² + σ²) (support: the total
 //! weight of the fit's inlier keypoints).
 //!
+//! **Oscillating motions** ([`Combination::Medoid`], what `rpx-exec` uses for a wipe): each
+//! demonstration strokes back and forth its own number of times, out of phase with the others,
+//! so their mean in normalised time cancels the strokes (on the full eval's index, 8–9 wipe
+//! demonstrations averaged erased 0–80% of the spot) and so does the per-frame median the
+//! outliers are judged by. Instead the one demonstration is carried whose trajectory's centroid
+//! lies nearest the others' (weighted by their confidence): where most of the evidence says the
+//! wiping happens, strokes intact.
+//!
 //! ```
 //! use nalgebra::{Point3, Vector3};
 //! use rpx_core::geometry::pose_from_axis_angle;
@@ -90,12 +98,41 @@ pub struct GeometricParams {
     /// scenes per task, 02315f0) 1 of 15 accepted one-keypoint fits lay within 2 cm of the
     /// truth, and having no residual it outweighed a right three-keypoint fit.
     pub min_table_inliers: usize,
+    /// How the carried demonstrations become one trajectory (`rpx-exec`'s pipeline overrides it
+    /// per command: `pipeline::Config::combine`, or the medoid for a wipe).
+    pub combination: Combination,
 }
 
 impl Default for GeometricParams {
     fn default() -> Self {
-        Self { relevance_sigma: 0.05, inlier_threshold: 0.03, min_spread: 0.04, max_rms: 0.03, max_disagreement: 0.10, weight_sigma: 0.01, seed: 0, table_inlier_threshold: 0.03, yaw_search: 0.6, yaw_step: 2f64.to_radians(), yaw_min_gain: 1.0, min_table_inliers: 2 }
+        Self {
+            relevance_sigma: 0.05,
+            inlier_threshold: 0.03,
+            min_spread: 0.04,
+            max_rms: 0.03,
+            max_disagreement: 0.10,
+            weight_sigma: 0.01,
+            seed: 0,
+            table_inlier_threshold: 0.03,
+            yaw_search: 0.6,
+            yaw_step: 2f64.to_radians(),
+            yaw_min_gain: 1.0,
+            min_table_inliers: 2,
+            combination: Combination::WeightedMean,
+        }
     }
+}
+
+/// How the carried demonstrations are combined.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Combination {
+    /// Resampled in normalised time, outliers against the per-frame median rejected, the rest
+    /// averaged by confidence: for motions done once (reach, grasp, push, press).
+    #[default]
+    WeightedMean,
+    /// The demonstration whose trajectory's centroid is nearest the others' (weighted by their
+    /// confidence), alone: for oscillating motions (a wipe), whose strokes a mean cancels.
+    Medoid,
 }
 
 /// The joints whose agreement decides outliers: where the hand acts.
@@ -163,6 +200,9 @@ fn combine(demos: &[Demonstration], live: &LivePoints, params: &GeometricParams,
     if accepted.is_empty() {
         return Err(ImitateError::AllRejected(fits.iter().map(|f| format!("{}: {}", f.label, f.rejected.as_deref().unwrap_or("?"))).collect()));
     }
+    if params.combination == Combination::Medoid {
+        return medoid(demos, &accepted, carried, fits, params);
+    }
     let mut lengths: Vec<usize> = accepted.iter().map(|&c| demos[c].hands.len()).collect();
     lengths.sort_unstable();
     let len = lengths[lengths.len() / 2].max(2);
@@ -227,6 +267,30 @@ fn combine(demos: &[Demonstration], live: &LivePoints, params: &GeometricParams,
         }
     }
     Ok(Imitation { hands, times_s, fits })
+}
+
+/// [`Combination::Medoid`]: the accepted demonstration (indices into `demos`) whose trajectory's
+/// centroid (of the agreement joints) has the least confidence-weighted distance to the other
+/// accepted ones' centroids, carried alone with its own timing; the others keep weight 0.
+/// `disagreement_m` is each one's centroid distance to the chosen one's.
+fn medoid(demos: &[Demonstration], accepted: &[usize], carried: Vec<Option<Vec<HandPose>>>, mut fits: Vec<DemoFit>, params: &GeometricParams) -> Result<Imitation, ImitateError> {
+    let centroid = |h: &[HandPose]| -> Point3<f64> {
+        let sum = h.iter().flat_map(|p| AGREEMENT_JOINTS.map(|j| p.point(j).coords)).fold(Vector3::zeros(), |a, v| a + v);
+        Point3::from(sum / (h.len() * AGREEMENT_JOINTS.len()).max(1) as f64)
+    };
+    let centres: Vec<(usize, Point3<f64>, f64)> = accepted.iter().filter_map(|&c| carried[c].as_ref().map(|h| (c, centroid(h), confidence(&fits[c], params)))).collect();
+    let cost = |a: &Point3<f64>| centres.iter().map(|(_, b, w)| w * (a - b).norm()).sum::<f64>();
+    // Ties (e.g. two demonstrations) go to the more confident fit.
+    let Some(&(chosen, centre, _)) = centres.iter().min_by(|x, y| cost(&x.1).total_cmp(&cost(&y.1)).then(y.2.total_cmp(&x.2))) else {
+        return Err(ImitateError::AllRejected(fits.iter().map(|f| format!("{}: {}", f.label, f.rejected.as_deref().unwrap_or("not carried"))).collect()));
+    };
+    // Only accepted fits carry weight: the rejected ones keep DemoFit::unfitted's 0.
+    for (c, p, _) in &centres {
+        fits[*c].disagreement_m = (p - centre).norm();
+        fits[*c].weight = if *c == chosen { 1.0 } else { 0.0 };
+    }
+    let hands = carried.into_iter().nth(chosen).flatten().unwrap_or_default();
+    Ok(Imitation { hands, times_s: demos[chosen].times_s.clone(), fits })
 }
 
 /// A fit's combination weight before normalising: its support over (rms² + σ²), the
@@ -622,6 +686,41 @@ mod tests {
         assert_eq!(out.fits[3].weight, 0.0);
         assert_eq!(out.fits[1].pairs, 8);
         assert_eq!(out.fits[1].inliers, 7);
+        for (h, t) in out.hands.iter().zip(&truth) {
+            assert!((h.point(HandJoint::IndexTip) - t.point(HandJoint::IndexTip)).norm() < 1e-4);
+        }
+    }
+
+    #[test]
+    fn out_of_phase_strokes_are_carried_by_the_medoid_not_averaged_away() {
+        let live: Vec<Point3<f64>> = (0..10).map(|k| Point3::new(0.05 * (k % 4) as f64, 0.07 * (k / 4) as f64, 1.0 + 0.03 * (k % 3) as f64)).collect();
+        // Wipes stroking ±8 cm along x around live[1], each starting at its own phase; d3 wipes
+        // 25 cm off (a wrong fit) and, stroking in phase with nobody, must not be the one carried.
+        let wipe = |phase: f64, off: f64| -> Vec<HandPose> { (0..60).map(|t| hand_at(live[1] + Vector3::new(off + 0.08 * (t as f64 * 0.4 + phase).sin(), 0.0, 0.0), 0.0)).collect() };
+        let phases = [0.0, 2.1, 4.2, 1.0];
+        let demos: Vec<Demonstration> = phases
+            .iter()
+            .enumerate()
+            .map(|(i, &ph)| demo_from(&live, &wipe(ph, if i == 3 { 0.25 } else { 0.0 }), &pose_from_axis_angle(Vector3::new(0.1 * i as f64, -0.2, 0.3), Vector3::new(0.1, 0.0, -0.05 * i as f64)), &format!("d{i}")))
+            .collect();
+        let lp = LivePoints { points: live.iter().map(|p| Some(*p)).collect(), weights: vec![1.0; 10] };
+        let x_span = |hands: &[HandPose]| {
+            let xs: Vec<f64> = hands.iter().map(|h| h.point(HandJoint::Wrist).x).collect();
+            xs.iter().copied().fold(f64::MIN, f64::max) - xs.iter().copied().fold(f64::MAX, f64::min)
+        };
+        let mean = imitate(&demos[..3], &lp, &GeometricParams { relevance_sigma: 10.0, ..Default::default() }).unwrap();
+        // Three strokes a third of a cycle apart sum to nothing: the mean hardly moves.
+        assert!(x_span(&mean.hands) < 0.02, "mean span {}", x_span(&mean.hands));
+        let out = imitate(&demos, &lp, &GeometricParams { relevance_sigma: 10.0, combination: Combination::Medoid, ..Default::default() }).unwrap();
+        assert!((x_span(&out.hands) - 0.16).abs() < 0.01, "medoid span {}", x_span(&out.hands));
+        let chosen: Vec<usize> = (0..4).filter(|&c| out.fits[c].weight > 0.0).collect();
+        assert_eq!(chosen.len(), 1, "{:?}", out.fits);
+        assert_ne!(chosen[0], 3, "the off-spot wipe was carried");
+        assert!(out.fits[3].disagreement_m > 0.2 && out.fits[3].rejected.is_none(), "{:?}", out.fits[3]);
+        // Its own trajectory, carried intact into the live frame, with its own timing.
+        let truth = wipe(phases[chosen[0]], 0.0);
+        assert_eq!(out.hands.len(), truth.len());
+        assert_eq!(out.times_s, demos[chosen[0]].times_s);
         for (h, t) in out.hands.iter().zip(&truth) {
             assert!((h.point(HandJoint::IndexTip) - t.point(HandJoint::IndexTip)).norm() < 1e-4);
         }

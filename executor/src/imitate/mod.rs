@@ -88,7 +88,8 @@ pub struct DemoFit {
     /// Whether the rotation came from all keypoints because the task keypoints were too close
     /// together to fix it.
     pub rotation_from_scene: bool,
-    /// RMS distance of its carried trajectory from the demonstrations' median, metres.
+    /// RMS distance of its carried trajectory from the demonstrations' median, metres; with
+    /// [`geometric::Combination::Medoid`], its trajectory centroid's distance to the chosen one's.
     pub disagreement_m: f64,
     /// Weight in the combination (0 when rejected).
     pub weight: f64,
