@@ -44,10 +44,17 @@ pub const LIMIT_MARGIN: f64 = 2e-3;
 /// IK settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct IkParams {
-    /// Converged when the grip site is this close, metres.
+    /// Descent stops when the grip site is this close, metres.
     pub position_tolerance: f64,
     /// … and this close in rotation, radians.
     pub rotation_tolerance: f64,
+    /// A solution is accepted this close, metres: descent aims for `position_tolerance`, and
+    /// where it stalls a few tenths of a millimetre short (a wipe pose of a 640×480 scene: 0.4–0.5
+    /// mm after every restart) the pose is still reached far inside what the 2F-85's grasp and
+    /// the arm's joint tracking resolve.
+    pub accept_position_tolerance: f64,
+    /// … and this close in rotation, radians.
+    pub accept_rotation_tolerance: f64,
     /// Damped-least-squares iterations per attempt.
     pub max_iterations: usize,
     /// Damping λ of (J Jᵀ + λ² I); trades accuracy per step for stability near singularities.
@@ -69,6 +76,8 @@ impl Default for IkParams {
         Self {
             position_tolerance: 1e-4,
             rotation_tolerance: 1e-3,
+            accept_position_tolerance: 1e-3,
+            accept_rotation_tolerance: 1e-2,
             max_iterations: 150,
             damping: 0.02,
             max_step: 0.4,
@@ -104,7 +113,7 @@ pub struct Planner<'a> {
     clearance: Option<(Plane, f64)>,
 }
 
-/// Iterations a converged IK attempt may spend lifting a link in the null space.
+/// Iterations an IK attempt that reached its aim may spend lifting a link in the null space.
 const CLEARANCE_ITERATIONS: usize = 40;
 
 struct Attempt {
@@ -114,8 +123,8 @@ struct Attempt {
 }
 
 impl Attempt {
-    fn converged(&self, p: &IkParams) -> bool {
-        self.position_error <= p.position_tolerance && self.rotation_error <= p.rotation_tolerance
+    fn accepted(&self, p: &IkParams) -> bool {
+        self.position_error <= p.accept_position_tolerance && self.rotation_error <= p.accept_rotation_tolerance
     }
 }
 
@@ -272,14 +281,14 @@ impl<'a> Planner<'a> {
     pub fn solve(&self, target: &Pose, seed: &Joints) -> Result<Joints, IkFailure> {
         let mut rng = ChaCha8Rng::seed_from_u64(self.params.seed);
         let first = self.descend(target, seed, seed);
-        if first.converged(&self.params) {
+        if first.accepted(&self.params) {
             return Ok(first.q);
         }
         let mut best = first;
         for _ in 0..self.params.restarts {
             let start = self.random_configuration(&mut rng);
             let a = self.descend(target, &start, &start);
-            if a.converged(&self.params) {
+            if a.accepted(&self.params) {
                 return Ok(a.q);
             }
             if a.position_error + a.rotation_error < best.position_error + best.rotation_error {
@@ -301,7 +310,7 @@ impl<'a> Planner<'a> {
             }
         };
         let warm = self.descend(target, seed, seed);
-        if warm.converged(p) {
+        if warm.accepted(p) {
             push(warm.q, &mut out);
         }
         for k in 0..p.restarts.max(n) {
@@ -318,7 +327,7 @@ impl<'a> Planner<'a> {
                 self.random_configuration(&mut rng)
             };
             let a = self.descend(target, &start, seed);
-            if a.converged(p) {
+            if a.accepted(p) {
                 push(a.q, &mut out);
             }
         }
@@ -399,7 +408,7 @@ impl<'a> Planner<'a> {
                 if a.position_error + a.rotation_error < closest_err.0 + closest_err.1 {
                     closest_err = (a.position_error, a.rotation_error);
                 }
-                if a.converged(p) {
+                if a.accepted(p) {
                     let (joint, jump) = max_jump(&a.q, &prev);
                     if best.as_ref().is_none_or(|b| jump < b.1) {
                         *best = Some((a.q, jump, joint));
@@ -694,6 +703,23 @@ mod tests {
             assert!(max_jump(q, &prev).1 <= planner.params().max_joint_jump);
             prev = *q;
         }
+    }
+
+    /// Descent's aim and acceptance are apart: an aim no descent reaches (0 m) still accepts a
+    /// solution within the accept tolerances, and accept tolerances of 0 refuse it.
+    #[test]
+    fn a_solution_short_of_the_aim_is_accepted_within_the_accept_tolerance() {
+        let arm = arm();
+        let q = [0.2, -0.6, 0.1, 1.4, -0.2, 0.9, 0.3];
+        let target = arm.forward(&q);
+        let home = [0.0, -0.8, 0.0, 1.6, 0.0, 0.8, 0.0];
+        let unreachable_aim = IkParams { position_tolerance: 0.0, rotation_tolerance: 0.0, restarts: 2, ..Default::default() };
+        let sol = Planner::new(&arm, unreachable_aim.clone()).solve(&target, &home).unwrap();
+        let (dt, dr) = pose_error(&arm, &sol, &target);
+        assert!(dt < 1e-3 && dr < 0.01, "{dt} m {dr} rad");
+        let strict = IkParams { accept_position_tolerance: 0.0, accept_rotation_tolerance: 0.0, ..unreachable_aim };
+        let e = Planner::new(&arm, strict).solve(&target, &home).unwrap_err();
+        assert!(matches!(e, IkFailure::NotConverged { attempts: 3, .. }), "{e}");
     }
 
     #[test]
