@@ -460,7 +460,8 @@ pub fn write_all(r: &Results, out: &Path, command: &str) -> Result<Vec<PathBuf>,
     let mut written = vec![];
     let json = out.join("results.json");
     // Compact: the full run's per-frame metrics and episodes make 1.2 MB so, 2.3 MB indented.
-    std::fs::write(&json, serde_json::to_vec(r).unwrap_or_default()).map_err(io(&json))?;
+    let bytes = serde_json::to_vec(r).map_err(|e| ReportError { path: json.clone(), source: e.into() })?;
+    replace_file(&json, &bytes).map_err(io(&json))?;
     written.push(json);
 
     let mut plots = vec![];
@@ -519,9 +520,18 @@ pub fn write_all(r: &Results, out: &Path, command: &str) -> Result<Vec<PathBuf>,
         let _ = writeln!(md, "\nNo TrueType font found (DejaVu Sans or RPX_EVAL_FONT): plots carry no text.");
     }
     let rep = out.join("report.md");
-    std::fs::write(&rep, md).map_err(io(&rep))?;
+    replace_file(&rep, md.as_bytes()).map_err(io(&rep))?;
     written.push(rep);
     Ok(written)
+}
+
+/// Write `path` through a temporary file beside it, so a run stopped mid-write leaves the
+/// previous report whole rather than a truncated one.
+fn replace_file(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
+    std::fs::write(&tmp, bytes)?;
+    std::fs::rename(&tmp, path)
 }
 
 /// "long.mcap#3 grasp_can" from "recordings/long.mcap#3".
@@ -587,5 +597,19 @@ mod tests {
         assert!(md.contains("| grasp_can | 1.00 (2/2) | 0.50 (1/2) |"), "{md}");
         assert!(md.contains("| **mean** | **1.00** | **0.50** |"), "{md}");
         assert!(md.contains("Stacked episodes that failed: grasp_can seed 0: d/x."), "{md}");
+    }
+
+    #[test]
+    fn write_all_replaces_the_report_whole_and_leaves_no_temporary_files() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("results.json"), "old").unwrap();
+        let r = results(vec![run("geometric", &[("grasp_can", &[true, false])])]);
+        let written = write_all(&r, dir.path(), "rpx-eval quick --seed 1").unwrap();
+        assert!(written.contains(&dir.path().join("results.json")) && written.contains(&dir.path().join("report.md")), "{written:?}");
+        let back: Results = serde_json::from_slice(&std::fs::read(dir.path().join("results.json")).unwrap()).unwrap();
+        assert_eq!(back.execution.configs.len(), 1);
+        assert!(std::fs::read_to_string(dir.path().join("report.md")).unwrap().contains("## Table 1 in simulation"));
+        let left: Vec<String> = std::fs::read_dir(dir.path()).unwrap().filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().to_string()).filter(|n| n.contains(".tmp")).collect();
+        assert!(left.is_empty(), "{left:?}");
     }
 }
