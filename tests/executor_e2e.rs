@@ -334,6 +334,20 @@ fn kat_without_an_llm_url_is_a_clear_error_and_stops_before_motion() {
     assert!(!plan_path.exists());
 }
 
+/// A scene that cannot be stacked is refused before the index or the models are opened (the
+/// index here does not exist: its error would come first otherwise).
+#[test]
+fn stacked_on_a_fixture_task_is_refused_before_the_index_opens() {
+    let out = Command::new(rpx::bin("rpx-exec"))
+        .args(["--index", "/nonexistent", "--backend", "sim", "--scene", "wipe_marker", "--stacked", "wipe the marker off the table"])
+        .output()
+        .expect("run rpx-exec");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("--scene wipe_marker --stacked"), "{err}");
+    assert!(!err.contains("opening the skill index"), "{err}");
+}
+
 #[test]
 fn sim_backend_lifts_the_can_in_a_new_scene() {
     let (dir, _) = fixture();

@@ -233,11 +233,7 @@ fn run(cli: Cli) -> Result<()> {
     if cli.rrd.is_some() {
         bail!("--rrd needs rpx-exec built with the `rrd` feature (Rerun)");
     }
-    let index = Index::open(&cli.index, cli.dataset.as_deref()).with_context(|| format!("opening the skill index {}", cli.index.display()))?;
-    let t_models = std::time::Instant::now();
-    let models = Models::from_env().context("loading the models (RPX_MODELS)")?;
-    eprintln!("[   models] {:>9.4} s  MiniLM + Sawyer model loaded", t_models.elapsed().as_secs_f64());
-
+    // The scene (and --stacked) is checked before the index and the models load.
     #[cfg(feature = "sim")]
     let sim = match &cli.scene {
         Some(task) => {
@@ -250,6 +246,11 @@ fn run(cli: Cli) -> Result<()> {
     if cli.scene.is_some() {
         bail!("--scene needs rpx-exec built with the `sim` feature");
     }
+
+    let index = Index::open(&cli.index, cli.dataset.as_deref()).with_context(|| format!("opening the skill index {}", cli.index.display()))?;
+    let t_models = std::time::Instant::now();
+    let models = Models::from_env().context("loading the models (RPX_MODELS)")?;
+    eprintln!("[   models] {:>9.4} s  MiniLM + Sawyer model loaded", t_models.elapsed().as_secs_f64());
 
     let calibration = match &cli.calibration {
         Some(p) => Some(rpx_executor::calibration::load_camera_to_base(p).context("--calibration")?),
