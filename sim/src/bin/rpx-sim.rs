@@ -89,6 +89,10 @@ enum Cmd {
         task: String,
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// The task object on top of another object (a fixed box; grasp tasks only), as
+        /// `rpx-exec --stacked` plans for.
+        #[arg(long)]
+        stacked: bool,
         /// The ROS master.
         #[arg(long, env = "ROS_MASTER_URI", default_value = "http://localhost:11311")]
         master: String,
@@ -194,8 +198,9 @@ fn main() -> Result<()> {
             eprintln!("rpx-sim: {verdict} ({})", r.check.detail);
         }
         #[cfg(feature = "intera")]
-        Cmd::InteraNode { task, seed, master, gripper_link, gripper_device, report, duration, exit_after_idle, settle } => {
-            intera_node(task, seed, master, gripper_link, gripper_device, report, duration, exit_after_idle, settle)?;
+        Cmd::InteraNode { task, seed, stacked, master, gripper_link, gripper_device, report, duration, exit_after_idle, settle } => {
+            let t = task_scene(&task, seed, stacked)?;
+            intera_node(t, master, gripper_link, gripper_device, report, duration, exit_after_idle, settle)?;
         }
         Cmd::Tasks => {
             for k in TaskKind::ALL {
@@ -231,8 +236,7 @@ fn main() -> Result<()> {
 #[cfg(feature = "intera")]
 #[allow(clippy::too_many_arguments)]
 fn intera_node(
-    task: String,
-    seed: u64,
+    t: TaskInstance,
     master: String,
     gripper_link: Option<PathBuf>,
     gripper_device: Option<String>,
@@ -251,7 +255,7 @@ fn intera_node(
             }
         }
     }
-    let t = TaskInstance::new(TaskKind::parse(&task)?, seed);
+    let label = format!("task {} seed {}{}", t.kind, t.seed, if t.is_stacked() { " (stacked)" } else { "" });
     let mut opts = NodeOptions::new(t, &master);
     opts.gripper = gripper_link.map(GripperPort::Link).or(gripper_device.map(GripperPort::Device));
     opts.duration_s = duration;
@@ -262,12 +266,12 @@ fn intera_node(
     ctrlc::set_handler(move || s.store(true, Ordering::SeqCst)).context("installing the SIGINT/SIGTERM handler")?;
     let r = run(&opts, stop, |ready| {
         eprintln!(
-            "rpx-sim intera-node: ready: task {task} seed {seed} on {}; gripper {}",
+            "rpx-sim intera-node: ready: {label} on {}; gripper {}",
             ready.master_uri,
             ready.gripper_port.as_deref().map(|p| format!("on {p}")).unwrap_or_else(|| "not served".into())
         );
     })
-    .with_context(|| format!("intera-node for task {task} seed {seed}"))?;
+    .with_context(|| format!("intera-node for {label}"))?;
     let json = serde_json::to_string_pretty(&r)?;
     if let Some(p) = &report {
         std::fs::write(p, &json).with_context(|| format!("writing the report {}", p.display()))?;
