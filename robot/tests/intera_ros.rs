@@ -263,6 +263,10 @@ fn tracking_error_and_stop_requests_hold_the_measured_position() {
         ..Default::default()
     };
     let mut arm = InteraArm::connect(cfg).expect("arm node registers");
+    // Let the robot's subscriber connect to the command publisher first: the tracking error
+    // comes 0.2–0.4 s in, and commands sent before the TCPROS link is up are lost (1 run in 4
+    // found none logged without this wait).
+    std::thread::sleep(Duration::from_millis(700));
     let err = arm.stream(&ramp(1.0)).expect_err("the arm does not follow");
     match &err {
         // 0.1 rad of a 0.5 rad/s ramp: 0.2 s in, plus a state period or two.
@@ -299,6 +303,7 @@ fn tracking_error_and_stop_requests_hold_the_measured_position() {
         ..arm.config().clone()
     })
     .expect("second arm node registers");
+    std::thread::sleep(Duration::from_millis(700));
     let cancel = Arc::new(AtomicBool::new(false));
     let cut = Arc::new(Mutex::new(None));
     let (c, k) = (cancel.clone(), cut.clone());
