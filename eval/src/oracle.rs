@@ -96,9 +96,7 @@ pub fn put_object(dir: &Path, bytes: &[u8]) -> Result<ObjectId, OracleError> {
     }
     let parent = path.parent().unwrap_or(dir);
     std::fs::create_dir_all(parent).map_err(io(parent))?;
-    let tmp = parent.join(format!(".tmp-{}", std::process::id()));
-    std::fs::write(&tmp, bytes).map_err(io(&tmp))?;
-    std::fs::rename(&tmp, &path).map_err(io(&path))?;
+    crate::replace_file(&path, bytes).map_err(io(&path))?;
     Ok(id)
 }
 
@@ -118,9 +116,7 @@ fn replace_hand3d_output(root: &mut RootManifest, clip: &rpx_core::index::manife
 fn publish_root(dir: &Path, dataset: &str, root: &RootManifest) -> Result<ObjectId, OracleError> {
     let root_id = put_object(dir, &root.to_bytes())?;
     let refp = ref_path(dir, dataset);
-    let tmp = refp.with_file_name(format!(".{dataset}.tmp"));
-    std::fs::write(&tmp, root_id.to_string()).map_err(io(&tmp))?;
-    std::fs::rename(&tmp, &refp).map_err(io(&refp))?;
+    crate::replace_file(&refp, root_id.to_string().as_bytes()).map_err(io(&refp))?;
     Ok(root_id)
 }
 

@@ -461,7 +461,7 @@ pub fn write_all(r: &Results, out: &Path, command: &str) -> Result<Vec<PathBuf>,
     let json = out.join("results.json");
     // Compact: the full run's per-frame metrics and episodes make 1.2 MB so, 2.3 MB indented.
     let bytes = serde_json::to_vec(r).map_err(|e| ReportError { path: json.clone(), source: e.into() })?;
-    replace_file(&json, &bytes).map_err(io(&json))?;
+    crate::replace_file(&json, &bytes).map_err(io(&json))?;
     written.push(json);
 
     let mut plots = vec![];
@@ -520,18 +520,9 @@ pub fn write_all(r: &Results, out: &Path, command: &str) -> Result<Vec<PathBuf>,
         let _ = writeln!(md, "\nNo TrueType font found (DejaVu Sans or RPX_EVAL_FONT): plots carry no text.");
     }
     let rep = out.join("report.md");
-    replace_file(&rep, md.as_bytes()).map_err(io(&rep))?;
+    crate::replace_file(&rep, md.as_bytes()).map_err(io(&rep))?;
     written.push(rep);
     Ok(written)
-}
-
-/// Write `path` through a temporary file beside it, so a run stopped mid-write leaves the
-/// previous report whole rather than a truncated one.
-fn replace_file(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
-    std::fs::write(&tmp, bytes)?;
-    std::fs::rename(&tmp, path)
 }
 
 /// "long.mcap#3 grasp_can" from "recordings/long.mcap#3".
