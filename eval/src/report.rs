@@ -54,6 +54,9 @@ pub fn markdown(r: &Results, command: &str, plots: &[(String, String)]) -> Strin
     let _ = writeln!(s, "| configurations | {} |", c.configs.join(", ") + if c.llm_url.is_some() { ", kat" } else { "" });
     let _ = writeln!(s, "| machine | {} ({} logical CPUs) |", r.machine.cpu, r.machine.logical_cpus);
     let _ = writeln!(s, "| source | {} |", r.machine.source);
+    if r.recording.reused {
+        let _ = writeln!(s, "| recording | reused from the work directory (`--reuse-recording`); the build was incremental |");
+    }
     let t = &r.timings;
     let _ = writeln!(
         s,
@@ -594,6 +597,9 @@ mod tests {
     fn write_all_replaces_the_report_whole_and_leaves_no_temporary_files() {
         let dir = tempfile::tempdir().unwrap();
         std::fs::write(dir.path().join("results.json"), "old").unwrap();
+        // A reader holding the old file (here a second link to it) keeps it whole: the new one
+        // is renamed into place, not written over it.
+        std::fs::hard_link(dir.path().join("results.json"), dir.path().join("held")).unwrap();
         let r = results(vec![run("geometric", &[("grasp_can", &[true, false])])]);
         let written = write_all(&r, dir.path(), "rpx-eval quick --seed 1").unwrap();
         assert!(written.contains(&dir.path().join("results.json")) && written.contains(&dir.path().join("report.md")), "{written:?}");
@@ -602,5 +608,6 @@ mod tests {
         assert!(std::fs::read_to_string(dir.path().join("report.md")).unwrap().contains("## Table 1 in simulation"));
         let left: Vec<String> = std::fs::read_dir(dir.path()).unwrap().filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().to_string()).filter(|n| n.contains(".tmp")).collect();
         assert!(left.is_empty(), "{left:?}");
+        assert_eq!(std::fs::read_to_string(dir.path().join("held")).unwrap(), "old");
     }
 }

@@ -80,6 +80,11 @@ pub struct RunConfig {
     /// (to measure a pipeline change without rebuilding rpx-eval).
     #[serde(default)]
     pub pipeline: Option<PathBuf>,
+    /// Keep the work directory's recording when its stamp (`recordings/long.json`) says it was
+    /// recorded with this run's tasks, demos, seed, size and fps (to measure a compiler change
+    /// without recording again; the build is then incremental).
+    #[serde(default)]
+    pub reuse_recording: bool,
 }
 
 fn default_configs() -> Vec<String> {
@@ -113,6 +118,7 @@ impl RunConfig {
             llm_model: None,
             alignment_seeds: 5,
             pipeline: None,
+            reuse_recording: false,
         }
     }
     /// `rpx-eval full` (`make eval`): all eight tasks × 10 demos at 320×240, 15 fps; Table 1 with
@@ -192,6 +198,9 @@ pub struct RecordingInfo {
     pub frames: usize,
     pub task_segments: usize,
     pub seconds: f64,
+    /// Kept from the work directory (`--reuse-recording`), not recorded by this run.
+    #[serde(default)]
+    pub reused: bool,
 }
 
 /// One `rpx-exec --backend sim` episode.
@@ -333,6 +342,27 @@ pub enum RunError {
     MissingBinary { bin: String, exe: String },
     #[error("{what}: {source}")]
     Io { what: String, source: std::io::Error },
+    #[error("--reuse-recording: {path} was recorded with {recorded}, this run asks for {wanted} (drop --reuse-recording to record again, or use another --work)")]
+    StaleRecording { path: String, recorded: String, wanted: String },
+}
+
+/// What `rpx-sim record-human` was asked for, as stamped next to a kept recording. It names
+/// the request, not the build of rpx-sim: after changing `sim/`, record again.
+fn recording_stamp(cfg: &RunConfig) -> serde_json::Value {
+    serde_json::json!({ "tasks": cfg.tasks, "demos_per_task": cfg.demos_per_task, "seed": cfg.seed, "width": cfg.width, "height": cfg.height, "fps": cfg.fps })
+}
+
+/// Whether `rec` can be reused: it exists with a stamp equal to `wanted`. A recording without a
+/// stamp (or with another) is an error, so that nothing is measured against the wrong recording.
+fn reusable(rec: &Path, stamp: &Path, wanted: &serde_json::Value) -> Result<bool, RunError> {
+    if !rec.is_file() {
+        return Ok(false);
+    }
+    let recorded = std::fs::read(stamp).ok().and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok());
+    match recorded {
+        Some(r) if &r == wanted => Ok(true),
+        r => Err(RunError::StaleRecording { path: rec.display().to_string(), recorded: r.map_or("no stamp".to_string(), |r| r.to_string()), wanted: wanted.to_string() }),
+    }
 }
 
 /// Path of workspace binary `name` next to the running executable (or in its parent, for a
@@ -409,12 +439,28 @@ pub fn run(cfg: &RunConfig, work: Option<&Path>) -> Result<Results, RunError> {
 
     // 1. The synthetic long recording.
     let rec = dir.join("recordings/long.mcap");
+    let stamp_path = dir.join("recordings/long.json");
+    let stamp = recording_stamp(cfg);
     let t = Instant::now();
-    eprintln!("rpx-eval: recording {} tasks × {} demos at {}×{}, {} fps (seed {})", cfg.tasks.len(), cfg.demos_per_task, cfg.width, cfg.height, cfg.fps, cfg.seed);
-    let recorded = record(&sim, &cfg.tasks, cfg.demos_per_task, cfg.seed, cfg, &rec);
+    let reused = cfg.reuse_recording && reusable(&rec, &stamp_path, &stamp)?;
+    results.recording.reused = reused;
+    let recorded = if reused {
+        eprintln!("rpx-eval: reusing {} ({stamp})", rec.display());
+        Ok(None)
+    } else {
+        eprintln!("rpx-eval: recording {} tasks × {} demos at {}×{}, {} fps (seed {})", cfg.tasks.len(), cfg.demos_per_task, cfg.width, cfg.height, cfg.fps, cfg.seed);
+        // The stamp goes first: a recording stopped half-way must not pass for a whole one.
+        let _ = std::fs::remove_file(&stamp_path);
+        record(&sim, &cfg.tasks, cfg.demos_per_task, cfg.seed, cfg, &rec).map(|(_, mb)| Some(mb))
+    };
     results.timings.record_s = t.elapsed().as_secs_f64();
     match recorded {
-        Ok((_, mb)) => results.memory.record_mb = Some(mb),
+        Ok(mb) => {
+            results.memory.record_mb = mb;
+            if mb.is_some() {
+                crate::replace_file(&stamp_path, stamp.to_string().as_bytes()).map_err(io(format!("writing {}", stamp_path.display())))?;
+            }
+        }
         Err(e) => {
             results.stage_errors.push(e);
             results.execution.not_run = Some("no recording".into());
@@ -459,6 +505,7 @@ pub fn run(cfg: &RunConfig, work: Option<&Path>) -> Result<Results, RunError> {
                 (Some(a), Some(b)) => (b.timestamp_ns - a.timestamp_ns) as f64 * 1e-9,
                 _ => 0.0,
             },
+            reused,
         };
         match rpx_core::index::Index::open(&dir.join("index"), Some("synthetic")) {
             Ok(index) => {
@@ -736,4 +783,26 @@ fn succession(cfg: &RunConfig, sim: &Path, build_bin: &Path, exec: &Path, dir: &
         s.new_tasks = Some(run_config(exec, &spec("new tasks (second batch)", sdir.join("index")), &new, &seeds, size));
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_recording_is_reused_only_under_its_own_stamp() {
+        let dir = tempfile::tempdir().unwrap();
+        let (rec, stamp) = (dir.path().join("long.mcap"), dir.path().join("long.json"));
+        let cfg = RunConfig::quick(1);
+        let wanted = recording_stamp(&cfg);
+        assert!(!reusable(&rec, &stamp, &wanted).unwrap(), "no recording: record it");
+        std::fs::write(&rec, b"mcap").unwrap();
+        let err = reusable(&rec, &stamp, &wanted).unwrap_err().to_string();
+        assert!(err.contains("no stamp") && err.contains("long.mcap"), "{err}");
+        std::fs::write(&stamp, wanted.to_string()).unwrap();
+        assert!(reusable(&rec, &stamp, &wanted).unwrap());
+        let other = recording_stamp(&RunConfig { seed: 2, ..cfg });
+        let err = reusable(&rec, &stamp, &other).unwrap_err().to_string();
+        assert!(err.contains("\"seed\":1") && err.contains("\"seed\":2"), "{err}");
+    }
 }

@@ -108,6 +108,11 @@ struct RunArgs {
     /// (the report names it).
     #[arg(long)]
     pipeline: Option<PathBuf>,
+    /// With --work: keep its recording if it was recorded with the same tasks, demos, seed,
+    /// size and fps (its stamp, recordings/long.json, says), and build incrementally: measures a
+    /// compiler or pipeline change in minutes. Record again after changing rpx-sim.
+    #[arg(long, requires = "work")]
+    reuse_recording: bool,
     /// Override a floor: NAME=VALUE (e.g. clip_f1=0.95); repeatable.
     #[arg(long = "floor")]
     floors: Vec<String>,
@@ -159,6 +164,7 @@ fn run_mode(mut cfg: RunConfig, a: RunArgs) -> Result<bool> {
         anyhow::ensure!(p.is_file(), "--pipeline {}: no such file (give a pipeline TOML such as eval/pipelines/synthetic.toml)", p.display());
         cfg.pipeline = Some(std::fs::canonicalize(p).with_context(|| format!("--pipeline {}", p.display()))?);
     }
+    cfg.reuse_recording = a.reuse_recording;
     for t in cfg.tasks.iter().chain(&cfg.exec_tasks).chain(&cfg.succession_tasks) {
         rpx_sim::tasks::TaskKind::parse(t).map_err(|e| anyhow::anyhow!("{e}"))?;
     }
