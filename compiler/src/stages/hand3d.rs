@@ -2,7 +2,10 @@
 //! frame, metric, in the clip's first camera frame ([`HandTrajectoryDoc`]).
 //!
 //! Per frame, in that frame's camera:
-//! - device hand tracking (`hands` with `source = "device"`): its metric joints as they are;
+//! - device hand tracking (`hands` with `source = "device"`): its metric joints, moved along the
+//!   hand's viewing ray to sit `surface_offset_m` behind the depth image's surface at their
+//!   pixels (`device_depth`; [`device_depth_error`], its median over nearby frames): headset
+//!   tracking errs most in depth;
 //! - the image model: each 2D landmark is lifted with the median depth of a small window around
 //!   it, depths far from the hand's median depth are rejected (background seen between fingers,
 //!   the object held), and the model's metric hand shape (MediaPipe world landmarks) is fitted to
@@ -12,8 +15,8 @@
 //!
 //! Then every frame is moved into the first camera frame with the `stabilise` poses. The hand
 //! followed is the one seen in most clip frames (the right hand on a tie). Frames without it, or
-//! without a usable fit, are interpolated linearly in time between measured frames (held at the
-//! ends) and marked `measured = false`.
+//! without a usable fit, are interpolated linearly in time between measured frames (at the ends,
+//! the end frame's hand carried on rigidly at its fitted velocity) and marked `measured = false`.
 //!
 //! ```
 //! use rpx_compiler::stages::hand3d::window_median_depth;
@@ -42,6 +45,10 @@ static PARAMS: &[ParamSpec] = &[
     ParamSpec { name: "joints", kind: ParamKind::Str, default: "\"measured\"", doc: "measured: lifted joints where they agree with the fit, the fitted shape elsewhere | fitted: the fitted shape everywhere" },
     ParamSpec { name: "min_depth_m", kind: ParamKind::Float, default: "0.1", doc: "depth below this is invalid" },
     ParamSpec { name: "max_depth_m", kind: ParamKind::Float, default: "5.0", doc: "depth above this is invalid" },
+    ParamSpec { name: "device_depth", kind: ParamKind::Bool, default: "true", doc: "device hand joints are moved along the hand's viewing ray to sit surface_offset_m behind the depth image's surface at their pixels (a headset's stereo tracking errs most in depth)" },
+    ParamSpec { name: "surface_offset_m", kind: ParamKind::Float, default: "0.01", doc: "how far joints lie behind the hand's visible surface (about a finger's half-thickness)" },
+    ParamSpec { name: "device_depth_dev_m", kind: ParamKind::Float, default: "0.04", doc: "joints whose surface depth disagrees with the device by more than this (background, an occluder) are not used for device_depth" },
+    ParamSpec { name: "device_depth_window", kind: ParamKind::Int, default: "7", doc: "device_depth: the depth error applied to a frame is the median of those within this many frames of it" },
     ParamSpec { name: "extrapolate_fit_s", kind: ParamKind::Float, default: "0.3", doc: "clip frames before the first (after the last) measured frame carry the hand on at the velocity fitted to the measured frames within this long of it (0: hold the first/last joints)" },
 ];
 
@@ -66,6 +73,21 @@ pub fn window_median_depth(depth: &[f32], width: usize, height: usize, u: f32, v
         }
     }
     median(&mut vals)
+}
+
+/// Mean of the 21 joints.
+fn centroid<T: Copy + Into<f64>>(joints: &[[T; 3]; 21]) -> [f64; 3] {
+    std::array::from_fn(|c| joints.iter().map(|p| p[c].into()).sum::<f64>() / 21.0)
+}
+
+/// The upper of the middle two for an even count (the device-depth estimates; `median` below
+/// averages them).
+fn upper_median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    Some(v[v.len() / 2])
 }
 
 fn median(v: &mut [f32]) -> Option<f32> {
@@ -209,49 +231,95 @@ pub fn interpolate_gaps(ts: &[u64], joints: &mut [[[f32; 3]; 21]], measured: &[b
     }
 }
 
-/// Frames before the first and after the last measured frame moved on at each joint's velocity,
-/// fitted by least squares to the measured frames within `fit_ns` of that end (clips are extended
-/// to where the hand enters and leaves the view, where the tracker has not reported it yet: the
-/// hand is moving there, and holding it still would misplace it by all of that motion). Ends
-/// with fewer than two measured frames in the window are left as they are.
+/// Frames before the first and after the last measured frame carry that end frame's hand on,
+/// rigidly, at the velocity of the joints' centroid fitted by least squares to the measured
+/// frames within `fit_ns` of that end (clips are extended to where the hand enters and leaves
+/// the view, where the tracker has not reported it yet: the hand is moving there, and holding
+/// it still would misplace it by all of that motion). The shape is the end frame's: joints
+/// extrapolated each at its own velocity spread the hand apart (a 26 cm grip aperture on the
+/// full eval's box openings, which the describer then read as a grip opening). Ends with fewer
+/// than two measured frames in the window are left as they are.
 pub fn extrapolate_ends(ts: &[u64], joints: &mut [[[f32; 3]; 21]], measured: &[bool], fit_ns: u64) {
-    let idx: Vec<usize> = (0..measured.len().min(ts.len()).min(joints.len())).filter(|&i| measured[i]).collect();
+    let n = measured.len().min(ts.len()).min(joints.len());
+    let idx: Vec<usize> = (0..n).filter(|&i| measured[i]).collect();
     let (Some(&first), Some(&last)) = (idx.first(), idx.last()) else { return };
     if fit_ns == 0 {
         return;
     }
-    let fit = |frames: Vec<usize>, t0: u64, joints: &[[[f32; 3]; 21]]| -> Option<[[[f64; 2]; 3]; 21]> {
+    // Centroid velocity (m/ns) over `frames`, by least squares.
+    let velocity = |frames: Vec<usize>, joints: &[[[f32; 3]; 21]]| -> Option<[f64; 3]> {
         if frames.len() < 2 {
             return None;
         }
-        let dt: Vec<f64> = frames.iter().map(|&i| ts[i] as f64 - t0 as f64).collect();
-        let mt = dt.iter().sum::<f64>() / dt.len() as f64;
-        let stt: f64 = dt.iter().map(|d| (d - mt) * (d - mt)).sum();
+        let t: Vec<f64> = frames.iter().map(|&i| ts[i] as f64).collect();
+        let mt = t.iter().sum::<f64>() / t.len() as f64;
+        let stt: f64 = t.iter().map(|d| (d - mt) * (d - mt)).sum();
         if !(stt > 0.0) {
             return None;
         }
-        Some(std::array::from_fn(|j| {
-            std::array::from_fn(|c| {
-                let m = frames.iter().map(|&i| joints[i][j][c] as f64).sum::<f64>() / frames.len() as f64;
-                let v = frames.iter().zip(&dt).map(|(&i, d)| (d - mt) * (joints[i][j][c] as f64 - m)).sum::<f64>() / stt;
-                [m - v * mt, v]
-            })
+        let c: Vec<[f64; 3]> = frames.iter().map(|&i| centroid(&joints[i])).collect();
+        Some(std::array::from_fn(|k| {
+            let m = c.iter().map(|p| p[k]).sum::<f64>() / c.len() as f64;
+            c.iter().zip(&t).map(|(p, d)| (d - mt) * (p[k] - m)).sum::<f64>() / stt
         }))
     };
-    let head: Vec<usize> = idx.iter().copied().filter(|&i| ts[i] - ts[first] <= fit_ns).collect();
-    if let Some(m) = fit(head, ts[first], joints) {
-        for i in 0..first {
-            let d = ts[i] as f64 - ts[first] as f64;
-            joints[i] = std::array::from_fn(|j| std::array::from_fn(|c| (m[j][c][0] + m[j][c][1] * d) as f32));
+    let carry = |joints: &mut [[[f32; 3]; 21]], from: usize, to: std::ops::Range<usize>, v: [f64; 3]| {
+        let base = joints[from];
+        for i in to {
+            let d = ts[i] as f64 - ts[from] as f64;
+            joints[i] = base.map(|p| std::array::from_fn(|c| (p[c] as f64 + v[c] * d) as f32));
         }
+    };
+    if let Some(v) = velocity(idx.iter().copied().filter(|&i| ts[i] - ts[first] <= fit_ns).collect(), joints) {
+        carry(joints, first, 0..first, v);
     }
-    let tail: Vec<usize> = idx.iter().copied().filter(|&i| ts[last] - ts[i] <= fit_ns).collect();
-    if let Some(m) = fit(tail, ts[last], joints) {
-        for i in last + 1..joints.len().min(ts.len()) {
-            let d = ts[i] as f64 - ts[last] as f64;
-            joints[i] = std::array::from_fn(|j| std::array::from_fn(|c| (m[j][c][0] + m[j][c][1] * d) as f32));
-        }
+    if let Some(v) = velocity(idx.iter().copied().filter(|&i| ts[last] - ts[i] <= fit_ns).collect(), joints) {
+        carry(joints, last, last + 1..n, v);
     }
+}
+
+/// How far device joints (camera frame, m) must move in depth to sit `surface_offset_m` behind
+/// the depth image's surface at their pixels: the median, over the joints whose surface is within
+/// `max_dev_m` of where it should be, of (surface depth + offset − joint depth). A headset's
+/// stereo hand tracking errs most in depth (centimetres), where the RGB-D camera measures the
+/// hand's surface directly; joints lie inside the fingers and palm, about a finger's
+/// half-thickness behind it. `None` when fewer than `min_joints` joints have a usable depth.
+pub fn device_depth_error(joints: &[[f64; 3]; 21], depth: &[f32], k: &CameraIntrinsics, p: &LiftParams, surface_offset_m: f64, max_dev_m: f64, min_joints: usize) -> Option<f64> {
+    let (w, h) = (k.width as usize, k.height as usize);
+    if depth.len() != w * h {
+        return None;
+    }
+    let shifts: Vec<f64> = joints
+        .iter()
+        .filter_map(|q| {
+            let [u, v] = k.project(*q)?;
+            let z = window_median_depth(depth, w, h, u as f32, v as f32, p.window, p.min_depth_m, p.max_depth_m)? as f64;
+            let s = z + surface_offset_m - q[2];
+            (s.abs() <= max_dev_m).then_some(s)
+        })
+        .collect();
+    if shifts.len() < min_joints.max(1) {
+        return None;
+    }
+    upper_median(shifts)
+}
+
+/// The hand moved by `dz` in depth along the ray through its centroid (its pixel stays).
+pub fn shift_in_depth(joints: &[[f64; 3]; 21], dz: f64) -> [[f64; 3]; 21] {
+    let c = centroid(joints);
+    if !(c[2] > 1e-3) {
+        return *joints;
+    }
+    let step = c.map(|x| x * dz / c[2]);
+    joints.map(|q| std::array::from_fn(|i| q[i] + step[i]))
+}
+
+/// Per frame, the median of the depth errors within `r` frames (a tracker's depth bias drifts
+/// over seconds; one frame's estimate is noisier than that).
+pub fn smooth_depth_errors(dz: &[Option<f64>], r: usize) -> Vec<Option<f64>> {
+    (0..dz.len())
+        .map(|t| upper_median(dz[t.saturating_sub(r)..=(t + r).min(dz.len() - 1)].iter().flatten().copied().collect()))
+        .collect()
 }
 
 impl Stage for Hand3d {
@@ -262,7 +330,9 @@ impl Stage for Hand3d {
         // 2: lifted joints kept (free-scale residual) when the shape fit finds no consensus.
         // 3: frames before the first / after the last measured one are extrapolated
         //    (`extrapolate_fit_s`), not held.
-        3
+        // 4: extrapolated rigidly (the end frame's hand at its centroid's velocity); device
+        //    joints corrected in depth against the depth image (`device_depth`).
+        4
     }
     fn doc(&self) -> &'static str {
         "metric 3D hand joints of every clip frame in the clip's first camera frame"
@@ -315,8 +385,14 @@ impl Stage for Hand3d {
         let mut measured = vec![false; n];
         let mut residual = vec![0f32; n];
         let mut camera: Vec<Option<([[f64; 3]; 21], f64)>> = chosen.iter().map(|h| h.and_then(|h| h.camera_joints_m.as_ref()).filter(|j| j.len() == 21).map(|j| (std::array::from_fn(|k| [j[k][0] as f64, j[k][1] as f64, j[k][2] as f64]), 0.0))).collect();
-        // Model-source hands need the depth images of their frames.
-        let need_depth: Vec<bool> = chosen.iter().zip(&camera).map(|(h, c)| h.is_some() && c.is_none()).collect();
+        // Model-source hands need the depth images of their frames; device hands too, to be
+        // corrected in depth against them.
+        let device_depth = ctx.bool("device_depth")?;
+        let (surface_offset, depth_dev) = (ctx.f64("surface_offset_m")?, ctx.f64("device_depth_dev_m")?);
+        // Frames whose joints came from the device (the rest are lifted from depth below).
+        let device: Vec<bool> = camera.iter().map(Option::is_some).collect();
+        let need_depth: Vec<bool> = chosen.iter().zip(&device).map(|(h, &d)| h.is_some() && (!d || device_depth)).collect();
+        let mut depth_error: Vec<Option<f64>> = vec![None; camera.len()];
         if need_depth.iter().any(|&x| x) {
             // Only the frames from the first to the last that need depth.
             let first = a + need_depth.iter().position(|&x| x).unwrap_or(0);
@@ -330,11 +406,25 @@ impl Stage for Hand3d {
                     continue;
                 }
                 if let Some(h) = chosen[i - a] {
-                    camera[i - a] = lift_hand(h, &f.depth.to_metres(), &f.intrinsics, &lp);
+                    let metres = f.depth.to_metres();
+                    match camera[i - a] {
+                        // Six joints: a hand mostly off its surface (entering the view, behind
+                        // an object) says nothing about the tracker's depth.
+                        Some((cj, _)) => depth_error[i - a] = device_depth_error(&cj, &metres, &f.intrinsics, &lp, surface_offset, depth_dev, 6),
+                        None => camera[i - a] = lift_hand(h, &metres, &f.intrinsics, &lp),
+                    }
                 }
             }
             if seen != last - first + 1 {
                 return Err(StageError::failed(format!("{}: the recording ended at frame {} inside clip frames {first}..={last}", ctx.recording.name, first + seen)));
+            }
+        }
+        if device_depth {
+            let smoothed = smooth_depth_errors(&depth_error, ctx.i64("device_depth_window")?.clamp(0, 300) as usize);
+            for (t, dz) in smoothed.iter().enumerate() {
+                if let (true, Some(dz), Some((cj, r))) = (device[t], dz, camera[t]) {
+                    camera[t] = Some((shift_in_depth(&cj, *dz), r));
+                }
             }
         }
         for t in 0..n {
@@ -433,15 +523,20 @@ mod tests {
         assert_eq!(j[4][20], [4.0; 3]);
     }
 
-    #[test]
-    fn clip_ends_carry_the_hand_on_at_its_fitted_velocity() {
-        // Measured in frames 2..=5 moving 1 cm per 10 ns along x; frames 0, 1 and 6, 7 are not.
+    /// A hand measured in frames 2..=5 moving 1 cm per 10 ns along x; frames 0, 1 and 6, 7 are not.
+    fn hand_moving_along_x() -> (Vec<u64>, [bool; 8], Vec<[[f32; 3]; 21]>) {
         let ts: Vec<u64> = (0..8).map(|i| i * 10).collect();
         let m = [false, false, true, true, true, true, false, false];
         let mut j = vec![[[0f32; 3]; 21]; 8];
         for i in 2..=5 {
             j[i] = [[0.01 * i as f32, 0.2, 0.5]; 21];
         }
+        (ts, m, j)
+    }
+
+    #[test]
+    fn clip_ends_carry_the_hand_on_at_its_fitted_velocity() {
+        let (ts, m, mut j) = hand_moving_along_x();
         interpolate_gaps(&ts, &mut j, &m);
         let held = j.clone();
         extrapolate_ends(&ts, &mut j, &m, 30);
@@ -457,5 +552,50 @@ mod tests {
         let mut k = held.clone();
         extrapolate_ends(&ts, &mut k, &one, 30);
         assert_eq!(k, held);
+    }
+
+    #[test]
+    fn extrapolation_keeps_the_end_frames_hand_shape() {
+        // The thumb tip (4) and index tip (8) close in the measured frames while the hand moves
+        // along x: extrapolated per joint they would keep closing (or spread apart backwards).
+        let (ts, m, mut j) = hand_moving_along_x();
+        for i in 2..=5 {
+            j[i][4][1] = 0.2 + 0.02 * (6 - i) as f32;
+        }
+        extrapolate_ends(&ts, &mut j, &m, 30);
+        let aperture = |f: &[[f32; 3]; 21]| ((f[4][0] - f[8][0]).powi(2) + (f[4][1] - f[8][1]).powi(2)).sqrt();
+        assert!((aperture(&j[0]) - aperture(&j[2])).abs() < 1e-5, "{} vs {}", aperture(&j[0]), aperture(&j[2]));
+        assert!((aperture(&j[7]) - aperture(&j[5])).abs() < 1e-5, "{} vs {}", aperture(&j[7]), aperture(&j[5]));
+        // Still carried on along x at the centroid's velocity (1 cm per 10 ns).
+        assert!((j[0][8][0] - 0.0).abs() < 1e-4 && (j[7][8][0] - 0.07).abs() < 1e-4, "{:?} {:?}", j[0][8], j[7][8]);
+    }
+
+    #[test]
+    fn device_joints_are_moved_to_sit_behind_the_depth_surface() {
+        let k = CameraIntrinsics::pinhole(640, 480, 600.0, 600.0, 320.0, 240.0);
+        // The true hand: joints 1 cm behind a surface at 0.5 m, 23.5 px apart along u (joint j
+        // at u ≈ 320 + 22.6 (j − 10) as reported); the device reports them 2 cm too far.
+        let truth: [[f64; 3]; 21] = std::array::from_fn(|j| [(j as f64 - 10.0) * 0.02, (j % 5) as f64 * 0.005, 0.51]);
+        let reported = truth.map(|q| [q[0], q[1], 0.53]);
+        // Background (2 m) behind joints 0..=11, the surface behind the other nine.
+        let depth: Vec<f32> = (0..640 * 480).map(|i| if i % 640 < 355 { 2.0 } else { 0.5 }).collect();
+        let lp = LiftParams { window: 1, ..LiftParams::default() };
+        let dz = device_depth_error(&reported, &depth, &k, &lp, 0.01, 0.04, 6).expect("enough joints on the surface");
+        assert!((dz + 0.02).abs() < 1e-3, "dz {dz}");
+        // Without the disagreement bound the background's majority would win.
+        let unbounded = device_depth_error(&reported, &depth, &k, &lp, 0.01, 10.0, 6).unwrap();
+        assert!(unbounded > 1.0, "{unbounded}");
+        let fixed = shift_in_depth(&reported, dz);
+        for (f, t) in fixed.iter().zip(&truth) {
+            let e = ((f[0] - t[0]).powi(2) + (f[1] - t[1]).powi(2) + (f[2] - t[2]).powi(2)).sqrt();
+            assert!(e < 2e-3, "{f:?} vs {t:?}");
+        }
+        // A hand with its joints off every surface (all background): left to the caller.
+        let far = vec![2.0f32; 640 * 480];
+        assert!(device_depth_error(&reported, &far, &k, &lp, 0.01, 0.04, 6).is_none());
+        // Smoothing: an outlier frame is outvoted by its neighbours; frames without any are left.
+        let s = smooth_depth_errors(&[Some(-0.02), Some(-0.02), Some(0.03), Some(-0.02), Some(-0.02), None, None], 1);
+        assert_eq!(&s[..6], &[Some(-0.02); 6]);
+        assert_eq!(s[6], None);
     }
 }

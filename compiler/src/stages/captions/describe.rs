@@ -26,6 +26,9 @@
 //! (v3: 21/34; the rest: three phones and three fragments of box openings, as pushes).
 //! Captions v6 (a wipe needs four turns, not three), the full eval's 81 clips (8 tasks × 10
 //! demos, seed 1): 65/81 (v5: 53/81; the rest, as pushes: 8 box openings, 7 phone pickups, a can).
+//! The same v6 rules on hand3d v4's trajectories (clip ends carried on rigidly, where each joint
+//! extrapolated at its own velocity had spread the hand to 26 cm apertures; device depth
+//! corrected): 73/81 (as pushes: 6 phone pickups, a box opening and a 16-frame fragment of a can).
 //! Known confusions: a drawer pulled straight reads as a grasp; a wipe needs four turns along
 //! the palm's plane; a grasp whose aperture barely changes and whose fingers hardly curl (a phone
 //! pinched from above) goes unseen, and so does a fragment of a clip without the grip.
