@@ -54,6 +54,23 @@ fn hands_stage_puts_the_clip_on_the_hand_frames() {
         assert!(j.iter().all(|v| v.is_finite()) && (0.45..=0.95).contains(&j[2]), "{j:?}");
     }
 
+    // A sparser palm search (every 4th frame while no hand is tracked: 0, 4, …, 28, 32, so the
+    // hand entering at frame 30 is first found at 32 and followed back to 30) and segments of 50
+    // frames (the second starts at 50, in the middle of the hand, with a fresh search): the same
+    // clip, as fully measured.
+    let sparse = tmp.path().join("sparse.toml");
+    let text = std::fs::read_to_string(root.join("pipelines/rplusx.toml")).unwrap();
+    assert!(text.contains("search_interval = 3, segment_frames = 300"), "pipelines/rplusx.toml's hands parameters changed: update this test");
+    std::fs::write(&sparse, text.replace("search_interval = 3, segment_frames = 300", "search_interval = 4, segment_frames = 50")).unwrap();
+    let sparse_index = tmp.path().join("sparse-index");
+    let build = run(Command::new(rpx::bin("rpx-build")).current_dir(&root).arg("--index").arg(&sparse_index).arg("build").arg("--dataset").arg(&dataset).arg("--pipeline").arg(&sparse).args(["--no-progress"]));
+    assert!(build.contains("clips=1 "), "{build}");
+    let ix = rpx_core::index::Index::open(&sparse_index, Some("photos")).unwrap();
+    let s = &ix.clips()[0];
+    assert!((29..=31).contains(&s.first_frame) && (73..=75).contains(&s.last_frame), "{s:?} (every frame searched: {c:?})");
+    let m = ix.trajectory(s).unwrap().expect("trajectory");
+    assert!(m.measured.iter().filter(|&&b| b).count() * 10 >= m.measured.len() * 9, "{:?}", m.measured);
+
     // The user's own model file for a role: its hash enters the addresses, so `hands` and what
     // depends on it run again, and nothing upstream does.
     let build_with = |extra: &[&str]| {

@@ -264,6 +264,56 @@ fn tracker_detects_once_then_follows_the_hand() {
 }
 
 #[test]
+fn a_sparse_search_follows_the_found_hand_back_through_the_skipped_frames() {
+    let photo = load_photo("handSrc.jpg");
+    let registry = registry();
+    let empty = image::RgbImage::from_pixel(640, 480, image::Rgb([90, 90, 90]));
+    // No hand, then the hand moving right and up: with a search every 3 frames, frame 0 searches
+    // (a fresh tracker always does), frames 1 and 2 do not, frame 3 finds the hand.
+    let mut frames = vec![(0, 0, empty.clone())];
+    frames.extend((0..5).map(|k| (5 * k, -2 * k)).map(|(dx, dy)| (dx, dy, shifted(&photo, dx, dy))));
+    let config = HandTrackerConfig { search_interval: 3, ..HandTrackerConfig::default() };
+    let mut tracker = HandTracker::from_registry(&registry, config).expect("models");
+    let mut searched = vec![];
+    let mut seen = vec![];
+    for (_, _, frame) in &frames[..4] {
+        seen.push(tracker.track(view(frame)).expect("track"));
+        searched.push(tracker.searched_last_frame());
+    }
+    assert_eq!(searched, [true, false, false, true]);
+    assert!(seen[0].is_empty() && seen[1].is_empty() && seen[2].is_empty(), "frames 1 and 2 were not searched: no hand yet");
+    assert_eq!(seen[3].len(), 1);
+    assert_eq!(seen[3][0].source, RoiSource::Detection);
+    let stats = tracker.stats();
+    assert_eq!((stats.detections, stats.searches_skipped), (2, 2), "{stats:?}");
+
+    // Back from frame 3 through frames 2 and 1 (most recent first), then frame 0, which has no
+    // hand: the landmark model alone puts the hand where the photo was moved.
+    let back = tracker.track_back(&seen[3][0], [2, 1, 0].map(|k| view(&frames[k].2))).expect("track back");
+    assert_eq!(back.len(), 2, "followed into frames 2 and 1 and stopped at the empty frame 0");
+    for (hand, k) in back.iter().zip([2, 1]) {
+        assert_eq!(hand.source, RoiSource::Backward);
+        let (dx, dy) = (frames[k].0 as f32, frames[k].1 as f32);
+        for finger in Finger::ALL {
+            let tip = finger.tip().index();
+            let r = REFERENCE_LANDMARKS[tip];
+            let e = dist2(hand.image_landmarks[tip], [r[0] + dx, r[1] + dy, 0.0]);
+            assert!(e < 12.0, "frame {k}: {finger:?} tip {e:.1} px off the shifted reference");
+        }
+    }
+    // Following back leaves the forward track alone: frame 4 is tracked, not detected.
+    let next = tracker.track(view(&frames[4].2)).expect("track");
+    assert_eq!(next.len(), 1);
+    assert_eq!(next[0].source, RoiSource::Tracking);
+    assert!(!tracker.searched_last_frame());
+
+    // A fork shares the models and starts afresh: its first frame searches.
+    let mut fork = tracker.fork();
+    assert_eq!(fork.stats(), rpx_models::hands::TrackerStats::default());
+    assert_eq!(fork.track(view(&frames[5].2)).expect("track")[0].source, RoiSource::Detection);
+}
+
+#[test]
 fn missing_manifest_says_run_make_setup() {
     let dir = tempfile::tempdir().expect("temp dir");
     let err = Registry::open(dir.path().join("manifest.toml")).map(|_| ()).unwrap_err();

@@ -9,7 +9,15 @@
 //!
 //! The tracker re-detects palms only when a track is lost (or every `redetect_interval` frames
 //! while fewer than `max_hands` hands are tracked), so most frames run just the landmark model.
-//! Frames are streamed from the recording one at a time.
+//! While no hand is tracked it looks for palms on every `search_interval`-th frame, and a hand
+//! it then finds is followed back through the frames it skipped (the landmark model alone, from
+//! the later frame's landmarks), so a hand's first frames are kept; the palm detector on frames
+//! without hands was three quarters of this stage's time at `search_interval = 1`.
+//!
+//! The recording is tracked in segments of `segment_frames` frames, in parallel on the build's
+//! threads (`-j`), each streamed from its own seek and started afresh with a palm search, as after
+//! a cut: the boundaries depend on the frame count alone, so the output is the same for any
+//! number of threads.
 //!
 //! With `source = "device"` the hands come from the recording's `/device/hands` stream instead
 //! (a headset's own hand tracking): the nearest sample within `device_tolerance_ms` of each frame,
@@ -18,12 +26,13 @@
 //!
 //! The primary output ([`HandSignals`]) is a `frame_signals` table that also names the landmarks
 //! object, so per-clip stages that take `hands` as input (`stabilise`, `hand3d`) can read it.
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::path::Path;
 
 use rpx_core::camera::CameraIntrinsics;
-use rpx_core::recording::{DeviceSample, HandJoints, HandsSample};
-use rpx_models::hands::{HandLandmarker, HandTracker, HandTrackerConfig, PalmDecodeOptions, PalmDetector, RgbImageView, TensorLayout};
+use rayon::prelude::*;
+use rpx_core::recording::{ColorImage, DeviceSample, HandJoints, HandsSample};
+use rpx_models::hands::{HandLandmarker, HandObservation, HandTracker, HandTrackerConfig, PalmDecodeOptions, PalmDetector, RgbImageView, RoiSource, TensorLayout};
 use rpx_models::onnx::OnnxModel;
 use serde::{Deserialize, Serialize};
 
@@ -86,6 +95,8 @@ static PARAMS: &[ParamSpec] = &[
     ParamSpec { name: "min_presence", kind: ParamKind::Float, default: "0.5", doc: "hand presence needed to report and keep tracking a hand" },
     ParamSpec { name: "max_hands", kind: ParamKind::Int, default: "2", doc: "hands per frame" },
     ParamSpec { name: "redetect_interval", kind: ParamKind::Int, default: "30", doc: "look for more hands every n frames while fewer than max_hands are tracked" },
+    ParamSpec { name: "search_interval", kind: ParamKind::Int, default: "1", doc: "while no hand is tracked, look for palms every n frames (a hand found is followed back through the skipped ones); 1 = every frame, as MediaPipe" },
+    ParamSpec { name: "segment_frames", kind: ParamKind::Int, default: "0", doc: "track the recording in segments of this many frames, in parallel (each starts with a palm search); 0 = one segment" },
     ParamSpec { name: "stride", kind: ParamKind::Int, default: "1", doc: "run on every n-th frame; skipped frames repeat the last signal" },
     ParamSpec { name: "source", kind: ParamKind::Str, default: "\"model\"", doc: "model (MediaPipe on the colour images) | device (the recording's /device/hands)" },
     ParamSpec { name: "device_tolerance_ms", kind: ParamKind::Float, default: "50.0", doc: "source = device: max distance from a frame to a hand sample" },
@@ -114,7 +125,8 @@ impl Stage for Hands {
     fn version(&self) -> u32 {
         // 2: the primary output names the landmarks object; device source.
         // 3: the landmarks document records the image size (for the clips' hand-entry extension).
-        3
+        // 4: search_interval (hands followed back through skipped searches) and segment_frames.
+        4
     }
     fn doc(&self) -> &'static str {
         "detect hands and their 21 joints in every frame (MediaPipe palm detector + landmarks, tract)"
@@ -141,55 +153,120 @@ impl Stage for Hands {
         let stride = ctx.i64("stride")?;
         let max_hands = ctx.i64("max_hands")?;
         let redetect = ctx.i64("redetect_interval")?;
-        if stride < 1 || max_hands < 1 || redetect < 0 {
-            return Err(StageError::failed(format!("stages.hands: stride ({stride}) and max_hands ({max_hands}) must be >= 1, redetect_interval ({redetect}) >= 0")));
+        let search = ctx.i64("search_interval")?;
+        let segment = ctx.i64("segment_frames")?;
+        if stride < 1 || max_hands < 1 || redetect < 0 || search < 1 || segment < 0 {
+            return Err(StageError::failed(format!(
+                "stages.hands: stride ({stride}), max_hands ({max_hands}) and search_interval ({search}) must be >= 1, redetect_interval ({redetect}) and segment_frames ({segment}) >= 0"
+            )));
         }
         let config = HandTrackerConfig {
             max_hands: max_hands as usize,
             min_detection_score: ctx.f64("min_score")? as f32,
             min_presence: ctx.f64("min_presence")? as f32,
             redetect_interval: redetect as u32,
+            search_interval: search as u32,
             ..HandTrackerConfig::default()
         };
-        let mut tracker = tracker(&ctx.models, config)?;
-        let fail = |e: rpx_core::recording::RecordingError| StageError::failed(e.to_string());
-        let rec = idx.open_recording(ctx.recording_path())?;
-
-        let n = idx.frames as usize;
-        let (mut count, mut best, mut ts) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
-        let mut frames = Vec::with_capacity(n);
-        let mut image_size = None;
-        for (i, f) in rec.frames().map_err(fail)?.enumerate() {
-            let f = f.map_err(fail)?;
-            ts.push(f.timestamp_ns);
-            if image_size.is_none() {
-                image_size = Some([f.color.width, f.color.height]);
-            }
+        let first = tracker(&ctx.models, config)?;
+        let n = idx.frames;
+        if n == 0 {
+            return write_outputs(ctx, HandLandmarksDoc { timestamps_ns: vec![], frames: vec![], detections_run: 0, image_size: None }, vec![], vec![]);
+        }
+        let per = if segment == 0 { n } else { segment as u64 };
+        let spans: Vec<(u64, u64)> = (0..n.div_ceil(per)).map(|k| (k * per, ((k + 1) * per).min(n) - 1)).collect();
+        let (path, name) = (ctx.recording_path().to_path_buf(), ctx.recording.name.clone());
+        // On the build's pool: the other threads pick up segments while this one tracks.
+        let segments: Vec<Result<Segment, StageError>> =
+            spans.par_iter().map(|&(a, b)| track_segment(first.fork(), &idx, &path, &name, a, b, stride as u64, search as usize)).collect();
+        let (mut frames, mut detections_run, mut image_size) = (Vec::with_capacity(n as usize), 0, None);
+        for s in segments {
+            let s = s?;
+            frames.extend(s.frames);
+            detections_run += s.detections;
+            image_size = image_size.or(s.image_size);
+        }
+        // Frames skipped by `stride` repeat the last signal.
+        let (mut count, mut best) = (Vec::with_capacity(frames.len()), Vec::with_capacity(frames.len()));
+        for (i, f) in frames.iter().enumerate() {
             if i as i64 % stride != 0 {
                 count.push(count.last().copied().unwrap_or(0.0));
                 best.push(best.last().copied().unwrap_or(0.0));
-                frames.push(vec![]);
-                continue;
+            } else {
+                count.push(f.len() as f64);
+                best.push(f.iter().map(|h: &HandObservation| h.confidence as f64).fold(0.0, f64::max));
             }
-            let view = RgbImageView::new(f.color.width, f.color.height, &f.color.data).map_err(|e| StageError::failed(format!("{}: frame {i}: {e}", ctx.recording.name)))?;
-            let seen = tracker.track(view).map_err(|e| StageError::failed(format!("{}: frame {i}: {e}", ctx.recording.name)))?;
-            count.push(seen.len() as f64);
-            best.push(seen.iter().map(|h| h.confidence as f64).fold(0.0, f64::max));
-            frames.push(
-                seen.iter()
-                    .map(|h| FrameHand {
-                        handedness: format!("{:?}", h.handedness).to_lowercase(),
-                        confidence: h.confidence,
-                        image_landmarks: h.image_landmarks.to_vec(),
-                        world_landmarks: h.world_landmarks.to_vec(),
-                        camera_joints_m: None,
-                    })
-                    .collect(),
-            );
         }
-        idx.check_same_frames(&ctx.recording.name, &ts)?;
-        let detections_run = tracker.stats().detections;
-        write_outputs(ctx, HandLandmarksDoc { timestamps_ns: ts, frames, detections_run, image_size }, count, best)
+        let frames = frames.into_iter().map(|f| f.iter().map(frame_hand).collect()).collect();
+        write_outputs(ctx, HandLandmarksDoc { timestamps_ns: idx.timestamps_ns.clone(), frames, detections_run, image_size }, count, best)
+    }
+}
+
+/// The hands of frames `first..=last`.
+struct Segment {
+    frames: Vec<Vec<HandObservation>>,
+    detections: u64,
+    image_size: Option<[u32; 2]>,
+}
+
+/// Tracks frames `first..=last` of the recording with `tracker` (fresh: it starts with a palm
+/// search), following each hand the detector finds back through the frames whose search was
+/// skipped.
+#[allow(clippy::too_many_arguments)]
+fn track_segment(mut tracker: HandTracker, idx: &FrameIndex, path: &Path, name: &str, first: u64, last: u64, stride: u64, search_interval: usize) -> Result<Segment, StageError> {
+    let mut frames: Vec<Vec<HandObservation>> = Vec::with_capacity((last - first + 1) as usize);
+    let mut image_size = None;
+    // Frames since the last search with no hand and no search: (position in `frames`, image).
+    let mut skipped: VecDeque<(usize, ColorImage)> = VecDeque::new();
+    for f in idx.span_frames(path, name, first, last)? {
+        let f = f?;
+        let i = f.index;
+        image_size = image_size.or(Some([f.color.width, f.color.height]));
+        let at = frames.len();
+        if i % stride != 0 {
+            frames.push(vec![]);
+            continue;
+        }
+        let view = RgbImageView::new(f.color.width, f.color.height, &f.color.data).map_err(|e| StageError::failed(format!("{name}: frame {i}: {e}")))?;
+        let seen = tracker.track(view).map_err(|e| StageError::failed(format!("{name}: frame {i}: {e}")))?;
+        if seen.is_empty() && !tracker.searched_last_frame() {
+            frames.push(vec![]);
+            skipped.push_back((at, f.color));
+            // Only the frames since the last search can hold a hand it missed.
+            while skipped.len() >= search_interval.max(1) {
+                skipped.pop_front();
+            }
+            continue;
+        }
+        if tracker.searched_last_frame() && !skipped.is_empty() {
+            let views = skipped.iter().rev().map(|(_, c)| RgbImageView::new(c.width, c.height, &c.data)).collect::<Result<Vec<_>, _>>().map_err(|e| StageError::failed(format!("{name}: frame {i}: {e}")))?;
+            for hand in seen.iter().filter(|h| h.source == RoiSource::Detection) {
+                let back = tracker.track_back(hand, views.iter().copied()).map_err(|e| StageError::failed(format!("{name}: frame {i}: {e}")))?;
+                for (k, h) in back.into_iter().enumerate() {
+                    let (j, _) = skipped[skipped.len() - 1 - k];
+                    // Two detections followed back onto one hand: keep the first.
+                    if frames[j].iter().all(|o| o.roi.iou_unrotated(&h.roi) <= tracker.config().duplicate_iou) && frames[j].len() < tracker.config().max_hands {
+                        frames[j].push(h);
+                    }
+                }
+            }
+        }
+        skipped.clear();
+        frames.push(seen);
+    }
+    if frames.len() as u64 != last - first + 1 {
+        return Err(StageError::failed(format!("{name}: frames {first}..={last}: the recording ended after {} of them (the frame index has {})", frames.len(), idx.frames)));
+    }
+    Ok(Segment { frames, detections: tracker.stats().detections, image_size })
+}
+
+fn frame_hand(h: &HandObservation) -> FrameHand {
+    FrameHand {
+        handedness: format!("{:?}", h.handedness).to_lowercase(),
+        confidence: h.confidence,
+        image_landmarks: h.image_landmarks.to_vec(),
+        world_landmarks: h.world_landmarks.to_vec(),
+        camera_joints_m: None,
     }
 }
 

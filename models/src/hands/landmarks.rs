@@ -42,7 +42,7 @@ pub struct LandmarkResult {
 }
 
 /// The hand landmark model.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct HandLandmarker {
     model: OnnxModel,
     layout: TensorLayout,

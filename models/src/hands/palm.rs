@@ -151,7 +151,7 @@ pub(crate) fn weighted_nms(mut palms: Vec<RawPalm>, min_iou: f32) -> Vec<RawPalm
 }
 
 /// The palm detector model plus its anchors and decoding options.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct PalmDetector {
     model: OnnxModel,
     layout: TensorLayout,

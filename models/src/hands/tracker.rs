@@ -9,6 +9,10 @@
 //!   the ROI centre left the frame) — on the same frame, so a lost hand costs no frame — and,
 //!   while fewer than `max_hands` are tracked, every `redetect_interval` frames to pick up a hand
 //!   that enters the view.
+//! - While nothing is tracked, the detector may run on every `search_interval`-th frame only
+//!   (1, MediaPipe's behaviour, by default): on an empty scene it is most of the cost. A hand
+//!   found after skipped searches is then followed back through the skipped frames with the
+//!   landmark model alone ([`HandTracker::track_back`]), so its first frames are not lost.
 //! - Tracks whose next ROIs overlap (IoU > 0.5, as MediaPipe's association step) have converged
 //!   on the same hand; the less confident one is dropped.
 //!
@@ -42,6 +46,8 @@ pub enum RoiSource {
     Detection,
     /// The previous frame's landmarks.
     Tracking,
+    /// The next frame's landmarks, followed back from a detection ([`HandTracker::track_back`]).
+    Backward,
 }
 
 /// One hand in one frame.
@@ -75,6 +81,9 @@ pub struct HandTrackerConfig {
     /// While fewer than `max_hands` are tracked, look for more every this many frames
     /// (0 = never while at least one hand is tracked).
     pub redetect_interval: u32,
+    /// While no hand is tracked, run the palm detector on every this many frames (1 = every
+    /// frame, as MediaPipe; 0 counts as 1).
+    pub search_interval: u32,
     /// Tracks whose ROIs overlap more than this are the same hand.
     pub duplicate_iou: f32,
 }
@@ -86,6 +95,7 @@ impl Default for HandTrackerConfig {
             min_detection_score: 0.5,
             min_presence: 0.5,
             redetect_interval: 30,
+            search_interval: 1,
             duplicate_iou: 0.5,
         }
     }
@@ -98,6 +108,8 @@ pub struct TrackerStats {
     /// Frames on which the palm detector ran.
     pub detections: u64,
     pub landmark_runs: u64,
+    /// Frames without a tracked hand on which the detector did not run (`search_interval`).
+    pub searches_skipped: u64,
 }
 
 /// Palm detector + landmark model + the ROIs carried from frame to frame.
@@ -109,18 +121,29 @@ pub struct HandTracker {
     /// Next-frame ROIs of the hands tracked now.
     tracks: Vec<RotatedRect>,
     frames_since_detection: u32,
+    /// Frames since the last search while nothing was tracked (`u32::MAX` at the start and
+    /// after a reset: the first frame searches).
+    idle_frames: u32,
+    /// Whether the detector ran on the last frame.
+    searched: bool,
     stats: TrackerStats,
 }
 
 impl HandTracker {
     pub fn new(mut detector: PalmDetector, landmarker: HandLandmarker, config: HandTrackerConfig) -> Self {
         detector.set_min_score(config.min_detection_score);
-        HandTracker { detector, landmarker, config, tracks: Vec::new(), frames_since_detection: 0, stats: TrackerStats::default() }
+        HandTracker { detector, landmarker, config, tracks: Vec::new(), frames_since_detection: 0, idle_frames: u32::MAX, searched: false, stats: TrackerStats::default() }
     }
 
     /// Loads the registry's palm detector and (first) hand landmark model.
     pub fn from_registry(registry: &Registry, config: HandTrackerConfig) -> Result<Self, HandsError> {
         Ok(Self::new(PalmDetector::from_registry(registry)?, HandLandmarker::from_registry(registry)?, config))
+    }
+
+    /// A fresh tracker (nothing tracked, stats at zero) with this one's models and config: the
+    /// models are shared, not loaded again.
+    pub fn fork(&self) -> HandTracker {
+        HandTracker::new(self.detector.clone(), self.landmarker.clone(), self.config.clone())
     }
 
     pub fn config(&self) -> &HandTrackerConfig {
@@ -134,6 +157,13 @@ impl HandTracker {
     /// Forgets the tracked hands (e.g. at a cut in the video); the next frame detects afresh.
     pub fn reset(&mut self) {
         self.tracks.clear();
+        self.idle_frames = u32::MAX;
+    }
+
+    /// Whether the palm detector ran on the last frame given to [`Self::track`] (with
+    /// `search_interval` > 1 it skips some frames while nothing is tracked).
+    pub fn searched_last_frame(&self) -> bool {
+        self.searched
     }
 
     /// Hands in `frame`, the next frame of the video, each with its 21 landmarks.
@@ -152,9 +182,18 @@ impl HandTracker {
         self.frames_since_detection = self.frames_since_detection.saturating_add(1);
         let want_more = hands.len() < self.config.max_hands;
         let periodic = self.config.redetect_interval > 0 && self.frames_since_detection >= self.config.redetect_interval;
-        if want_more && (hands.is_empty() || lost > 0 || periodic) {
+        // Nothing was tracked into this frame (a lost track searches on its own frame).
+        let idle = hands.is_empty() && lost == 0;
+        let search_due = !idle || self.idle_frames.saturating_add(1) >= self.config.search_interval.max(1);
+        self.searched = false;
+        if idle && !search_due {
+            self.idle_frames += 1;
+            self.stats.searches_skipped += 1;
+        } else if want_more && (hands.is_empty() || lost > 0 || periodic) {
             self.stats.detections += 1;
             self.frames_since_detection = 0;
+            self.idle_frames = 0;
+            self.searched = true;
             for palm in self.detector.detect(frame)? {
                 if hands.len() >= self.config.max_hands {
                     break;
@@ -172,6 +211,29 @@ impl HandTracker {
         }
         self.tracks = self.dedup_next_rois(&mut hands);
         Ok(hands)
+    }
+
+    /// Follows `hand` back in time through `earlier` (the frames before the one it was seen in,
+    /// most recent first) with the landmark model alone, each frame's ROI from the later frame's
+    /// landmarks, until the model no longer sees a hand. Returns the hand in
+    /// `earlier[0]`, `earlier[1]`, … as far as it was followed. Does not change the tracks.
+    pub fn track_back<'a>(&mut self, hand: &HandObservation, earlier: impl IntoIterator<Item = RgbImageView<'a>>) -> Result<Vec<HandObservation>, HandsError> {
+        let mut found = Vec::new();
+        let mut landmarks = hand.image_landmarks;
+        for frame in earlier {
+            let roi = next_roi(&landmarks);
+            if !roi.center_inside(frame.width(), frame.height()) {
+                break;
+            }
+            match self.observe(frame, roi, RoiSource::Backward)? {
+                Some(h) => {
+                    landmarks = h.image_landmarks;
+                    found.push(h);
+                }
+                None => break,
+            }
+        }
+        Ok(found)
     }
 
     /// Landmarks in `roi`, if the model says a hand is there.
