@@ -17,6 +17,8 @@ use std::process::Command;
 use rpx_compiler::build::{build, BuildOptions, BuildReport};
 use rpx_compiler::dataset::Dataset;
 use rpx_compiler::pipeline::Pipeline;
+use rpx_compiler::stages::hands::{HandLandmarksDoc, HandSignals};
+use rpx_compiler::store::Store;
 
 const SPARSE: &str = "search_interval = 3, segment_frames = 300";
 const EVERY_FRAME: &str = "search_interval = 1, segment_frames = 0";
@@ -59,15 +61,38 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// One build of `pipeline_text` over `dataset` into a fresh index.
-fn build_once(pipeline_text: &str, dataset: &Dataset, jobs: usize) -> BuildReport {
+/// One build of `pipeline_text` over `dataset` into a fresh index: its report and the hands it
+/// found.
+fn build_once(pipeline_text: &str, dataset: &Dataset, jobs: usize) -> (BuildReport, HandLandmarksDoc) {
     let dir = tempfile::tempdir().expect("temp dir");
     let path = dir.path().join("rplusx.toml");
     std::fs::write(&path, pipeline_text).expect("write the pipeline");
     let pipeline = Pipeline::load(&path).unwrap_or_else(|e| panic!("{e}"));
     let report = build(&dir.path().join("index"), &pipeline, dataset, &BuildOptions { jobs, progress: false, dry_run: false }).unwrap_or_else(|e| panic!("build: {e}"));
     assert!(report.complete && report.failures.is_empty(), "the build did not complete: {:?}", report.failures);
-    report
+    let index = dir.path().join("index");
+    let ix = rpx_core::index::Index::open(&index, Some("bench")).expect("the built index");
+    let store = Store::open(&index).expect("the index's store");
+    let id = ix.root().recordings[0].stages["hands"][0].outputs[0];
+    let signals: HandSignals = serde_json::from_slice(&store.get(&id).expect("hands output")).expect("hands signals");
+    let hands = serde_json::from_slice(&store.get(&signals.landmarks).expect("hand landmarks")).expect("hand landmarks document");
+    (report, hands)
+}
+
+/// How the hands of `a` and `b` (the same frames) differ: frames with a hand in only one, and the
+/// mean distance (px) of the joints of each hand of `a` to the nearest hand of `b` (by wrist).
+fn agreement(a: &HandLandmarksDoc, b: &HandLandmarksDoc) -> (usize, f64) {
+    let only_one = a.frames.iter().zip(&b.frames).filter(|(x, y)| x.is_empty() != y.is_empty()).count();
+    let px = |p: &[f32; 3], q: &[f32; 3]| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt() as f64;
+    let mut dists = Vec::new();
+    for (x, y) in a.frames.iter().zip(&b.frames) {
+        for h in x {
+            if let Some(g) = y.iter().min_by(|g1, g2| px(&g1.image_landmarks[0], &h.image_landmarks[0]).total_cmp(&px(&g2.image_landmarks[0], &h.image_landmarks[0]))) {
+                dists.push(h.image_landmarks.iter().zip(&g.image_landmarks).map(|(p, q)| px(p, q)).sum::<f64>() / h.image_landmarks.len() as f64);
+            }
+        }
+    }
+    (only_one, dists.iter().sum::<f64>() / dists.len().max(1) as f64)
 }
 
 fn main() {
@@ -92,8 +117,8 @@ fn main() {
     let runs: usize = std::env::var("RPX_BENCH_RUNS").ok().and_then(|s| s.parse().ok()).unwrap_or(3).max(1);
     let jobs: usize = std::env::var("RPX_BENCH_JOBS").ok().and_then(|s| s.parse().ok()).unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
 
-    let mut reports: Vec<BuildReport> = (0..runs).map(|_| build_once(&text, &dataset, jobs)).collect();
-    let every = build_once(&text.replace(SPARSE, EVERY_FRAME), &dataset, jobs);
+    let (mut reports, sparse_hands): (Vec<BuildReport>, Vec<HandLandmarksDoc>) = (0..runs).map(|_| build_once(&text, &dataset, jobs)).unzip();
+    let (every, every_hands) = build_once(&text.replace(SPARSE, EVERY_FRAME), &dataset, jobs);
     let walls: Vec<f64> = reports.iter().map(|r| r.seconds).collect();
     let wall = median(walls.clone());
     reports.sort_by(|a, b| a.seconds.total_cmp(&b.seconds));
@@ -125,6 +150,15 @@ fn main() {
         every.seconds,
         video_s / every.seconds,
         every.seconds / wall
+    );
+    let with_hand = |d: &HandLandmarksDoc| d.frames.iter().filter(|f| !f.is_empty()).count();
+    let (only_one, px) = agreement(&every_hands, &sparse_hands[0]);
+    println!(
+        "hands: palm searches {} (every-frame search: {}); a hand in {} frames ({}); in only one of the two: {only_one} frames; joints {px:.2} px apart on average",
+        sparse_hands[0].detections_run,
+        every_hands.detections_run,
+        with_hand(&sparse_hands[0]),
+        with_hand(&every_hands)
     );
 }
 

@@ -11,8 +11,9 @@
 //! while fewer than `max_hands` hands are tracked), so most frames run just the landmark model.
 //! While no hand is tracked it looks for palms on every `search_interval`-th frame, and a hand
 //! it then finds is followed back through the frames it skipped (the landmark model alone, from
-//! the later frame's landmarks), so a hand's first frames are kept; the palm detector on frames
-//! without hands was three quarters of this stage's time at `search_interval = 1`.
+//! the later frame's landmarks), so a hand's first frames are kept (at `search_interval = 1` and
+//! one segment the stage takes 2.9× as long on a 640×480 recording:
+//! `cargo bench -p rpx-compiler --bench compile`).
 //!
 //! The recording is tracked in segments of `segment_frames` frames, in parallel on the build's
 //! threads (`-j`), each streamed from its own seek and started afresh with a palm search, as after
@@ -178,7 +179,7 @@ impl Stage for Hands {
         let (path, name) = (ctx.recording_path().to_path_buf(), ctx.recording.name.clone());
         // On the build's pool: the other threads pick up segments while this one tracks.
         let segments: Vec<Result<Segment, StageError>> =
-            spans.par_iter().map(|&(a, b)| track_segment(first.fork(), &idx, &path, &name, a, b, stride as u64, search as usize)).collect();
+            spans.par_iter().map(|&(a, b)| track_segment(first.fork(), &idx, &path, &name, a, b, stride as u64)).collect();
         let (mut frames, mut detections_run, mut image_size) = (Vec::with_capacity(n as usize), 0, None);
         for s in segments {
             let s = s?;
@@ -212,8 +213,8 @@ struct Segment {
 /// Tracks frames `first..=last` of the recording with `tracker` (fresh: it starts with a palm
 /// search), following each hand the detector finds back through the frames whose search was
 /// skipped.
-#[allow(clippy::too_many_arguments)]
-fn track_segment(mut tracker: HandTracker, idx: &FrameIndex, path: &Path, name: &str, first: u64, last: u64, stride: u64, search_interval: usize) -> Result<Segment, StageError> {
+fn track_segment(mut tracker: HandTracker, idx: &FrameIndex, path: &Path, name: &str, first: u64, last: u64, stride: u64) -> Result<Segment, StageError> {
+    let search_interval = tracker.config().search_interval.max(1) as usize;
     let mut frames: Vec<Vec<HandObservation>> = Vec::with_capacity((last - first + 1) as usize);
     let mut image_size = None;
     // Frames since the last search with no hand and no search: (position in `frames`, image).
@@ -233,7 +234,7 @@ fn track_segment(mut tracker: HandTracker, idx: &FrameIndex, path: &Path, name: 
             frames.push(vec![]);
             skipped.push_back((at, f.color));
             // Only the frames since the last search can hold a hand it missed.
-            while skipped.len() >= search_interval.max(1) {
+            while skipped.len() >= search_interval {
                 skipped.pop_front();
             }
             continue;
