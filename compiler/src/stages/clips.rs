@@ -106,6 +106,19 @@ fn merged_runs(active: &[bool], ts: &[u64], max_gap_ns: u64) -> Vec<(usize, usiz
     runs
 }
 
+/// `runs` (inclusive, in order) with each gap of at most `max_gap_ns` (last frame of one to the
+/// first of the next) merged: after [`extend_runs`] two runs can come that close.
+pub fn merge_close(runs: &[(usize, usize)], ts: &[u64], max_gap_ns: u64) -> Vec<(usize, usize)> {
+    let mut out: Vec<(usize, usize)> = Vec::with_capacity(runs.len());
+    for &(a, b) in runs {
+        match out.last_mut() {
+            Some(l) if ts.get(a).zip(ts.get(l.1)).is_some_and(|(ta, tl)| ta.saturating_sub(*tl) <= max_gap_ns) => l.1 = l.1.max(b),
+            _ => out.push((a, b)),
+        }
+    }
+    out
+}
+
 /// Per-landmark least-squares position at `t0` and velocity (pixels per ns) over the frames
 /// `frames` (each with its first hand's landmarks); `None` with fewer than two frames or hands
 /// of different landmark counts.
@@ -198,7 +211,8 @@ impl Stage for Clips {
     }
     fn version(&self) -> u32 {
         // 2: clips extended to where the hand enters and leaves the view (`extend_max_s`).
-        2
+        // 3: extended clips that come within `max_gap_s` of each other are merged.
+        3
     }
     fn doc(&self) -> &'static str {
         "split a recording into clips on a per-frame signal"
@@ -235,6 +249,9 @@ impl Stage for Clips {
             let size = doc.image_size.ok_or_else(|| StageError::failed(format!("{}: stages.clips: the hand landmarks record no image size (rebuild the `hands` stage)", ctx.recording.name)))?;
             let hands: Vec<Vec<Vec<[f32; 2]>>> = doc.frames.iter().map(|f| f.iter().map(|h| h.image_landmarks.iter().map(|l| [l[0], l[1]]).collect()).collect()).collect();
             runs = extend_runs(&runs, ts, &hands, size, extend_max, ns(ctx.f64("extend_fit_s")?), ctx.f64("extend_min_speed_px_s")?);
+            // A hand that left the view and came back within max_gap_s is one clip, as a
+            // dropout of that length is.
+            runs = merge_close(&runs, ts, max_gap);
         }
         runs.retain(|&(a, b)| ts[b].saturating_sub(ts[a]) >= min_len);
         let mut list = ClipList { clips: Vec::with_capacity(runs.len()) };
@@ -260,6 +277,14 @@ mod tests {
         assert_eq!(split(&a, &ts, 200, 0), vec![(0, 4), (8, 8)]);
         assert_eq!(split(&a, &ts, 200, 100), vec![(0, 4)]);
         assert_eq!(split(&a, &ts, 50, 100), vec![(0, 1), (3, 4)]);
+    }
+
+    #[test]
+    fn extended_runs_that_come_within_the_gap_merge() {
+        let ts: Vec<u64> = (0..10).map(|i| i * 100).collect();
+        assert_eq!(merge_close(&[(0, 2), (4, 5), (8, 9)], &ts, 200), vec![(0, 5), (8, 9)]);
+        assert_eq!(merge_close(&[(0, 2), (4, 5), (8, 9)], &ts, 100), vec![(0, 2), (4, 5), (8, 9)]);
+        assert_eq!(merge_close(&[], &ts, 100), vec![]);
     }
 
     #[test]
