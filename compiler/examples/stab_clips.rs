@@ -87,7 +87,8 @@ fn main() -> anyhow::Result<()> {
             et.push(e);
             er.push(r.pose.rotation.angle_to(&gt.rotation).to_degrees());
             if std::env::var("STAB_VERBOSE").is_ok() {
-                println!("  {j:3} err {:.2} cm {:.2}° tracked {} inl {} icp {} held {} refined {} dyn {:.2}", e * 100.0, er[er.len() - 1], r.tracked, r.inliers, r.icp_inliers, r.held, r.refined, r.dynamic_fraction);
+                let d = (r.pose.translation.vector - gt.translation.vector) * 100.0;
+                println!("  {j:3} err {:.2} cm ({:+.1} {:+.1} {:+.1}) {:.2}° tracked {} inl {} icp {} held {} refined {} dyn {:.2} free {}", e * 100.0, d.x, d.y, d.z, er[er.len() - 1], r.tracked, r.inliers, r.icp_inliers, r.held, r.refined, r.dynamic_fraction, r.free_dims);
             }
             if std::env::var("STAB_DUMP").is_ok() {
                 // Grey | depth | moving mask (white) over the hand mask input (grey), side by side.

@@ -225,6 +225,8 @@ pub struct IcpFit {
     pub rms_m: f64,
     /// Directions left at the initial guess (0 when the geometry constrains all six).
     pub degenerate_dims: usize,
+    /// Those directions: unit twists (ω, τ) of `T ← exp(ξ) T`, from the last iteration.
+    pub free: Vec<Vector6<f64>>,
     pub iterations: usize,
 }
 
@@ -269,7 +271,7 @@ pub fn align(reference: &DepthFrame, current: &DepthFrame, init: &Pose, p: &IcpP
     // (q = T p_cur, reference normal, residual) of the current iteration's pairs.
     let mut pairs: Vec<(Vector3<f64>, Vector3<f64>, f64)> = Vec::with_capacity(src.len());
     let mut abs_r: Vec<f64> = Vec::with_capacity(src.len());
-    let mut fit = IcpFit { pose: t, inliers: 0, sampled: src.len(), rms_m: 0.0, degenerate_dims: 0, iterations: 0 };
+    let mut fit = IcpFit { pose: t, inliers: 0, sampled: src.len(), rms_m: 0.0, degenerate_dims: 0, free: Vec::new(), iterations: 0 };
     for it in 0..p.iterations.max(1) {
         pairs.clear();
         let rot = t.rotation.to_rotation_matrix();
@@ -321,10 +323,12 @@ pub fn align(reference: &DepthFrame, current: &DepthFrame, init: &Pose, p: &IcpP
         }
         let mut xi = Vector6::<f64>::zeros();
         let mut skipped = 0;
+        let mut free = Vec::new();
         for k in 0..6 {
             let lam = eig.eigenvalues[k];
             if lam < p.degenerate_ratio * top {
                 skipped += 1;
+                free.push(eig.eigenvectors.column(k).into_owned());
                 continue;
             }
             let v = eig.eigenvectors.column(k);
@@ -333,7 +337,7 @@ pub fn align(reference: &DepthFrame, current: &DepthFrame, init: &Pose, p: &IcpP
         let omega = Vector3::new(xi[0], xi[1], xi[2]);
         let tau = Vector3::new(xi[3], xi[4], xi[5]);
         t = Pose::from_parts(Translation3::from(tau), UnitQuaternion::from_scaled_axis(omega)) * t;
-        fit = IcpFit { pose: t, inliers, sampled: src.len(), rms_m: (sq / wsum.max(1e-12)).sqrt(), degenerate_dims: skipped, iterations: it + 1 };
+        fit = IcpFit { pose: t, inliers, sampled: src.len(), rms_m: (sq / wsum.max(1e-12)).sqrt(), degenerate_dims: skipped, free, iterations: it + 1 };
         let small = omega.norm() < 1e-6 && tau.norm() < 1e-6;
         if small && gate <= p.min_dist_m {
             break;
