@@ -115,6 +115,14 @@ pub struct Hands {
     pub error_cm: Option<Stats>,
     /// The same, over frames the device measured (not interpolated).
     pub measured_error_cm: Option<Stats>,
+    /// Over the frames hand3d carried the hand into: before a clip's first measured frame, in
+    /// the gaps between measured frames, after its last (default: reports without them).
+    #[serde(default)]
+    pub lead_in_error_cm: Option<Stats>,
+    #[serde(default)]
+    pub gap_error_cm: Option<Stats>,
+    #[serde(default)]
+    pub lead_out_error_cm: Option<Stats>,
     /// Pooled error in each frame's own camera (see [`ClipHands::own_frame_error_cm`]).
     pub own_frame_error_cm: Option<Stats>,
     pub missing: Vec<String>,
@@ -267,8 +275,9 @@ fn stabilisation(index: &Index, truth: &Truth, labels: &[ClipLabel]) -> Result<S
 }
 
 fn hands(index: &Index, truth: &Truth, labels: &[ClipLabel]) -> Result<Hands, EvalError> {
-    let mut out = Hands { clips: vec![], error_cm: None, measured_error_cm: None, own_frame_error_cm: None, missing: vec![] };
+    let mut out = Hands { clips: vec![], error_cm: None, measured_error_cm: None, lead_in_error_cm: None, gap_error_cm: None, lead_out_error_cm: None, own_frame_error_cm: None, missing: vec![] };
     let (mut all, mut measured_all, mut own_all) = (vec![], vec![], vec![]);
+    let (mut lead_in, mut gap, mut lead_out) = (vec![], vec![], vec![]);
     for (clip, label) in index.clips().iter().zip(labels) {
         let Some(doc) = index.trajectory(clip)? else {
             out.missing.push(label.clip.clone());
@@ -283,6 +292,8 @@ fn hands(index: &Index, truth: &Truth, labels: &[ClipLabel]) -> Result<Hands, Ev
             .map(|d| d.timestamps_ns.iter().zip(d.rotation_wxyz.iter().zip(&d.translation_m)).map(|(t, (q, p))| (*t, iso_wxyz(*q, *p))).collect())
             .unwrap_or_default();
         let (mut errs, mut per_frame, mut measured, mut own) = (vec![], vec![], 0, vec![]);
+        let first_measured = doc.measured.iter().position(|&m| m);
+        let last_measured = doc.measured.iter().rposition(|&m| m);
         for (i, (t, joints)) in doc.timestamps_ns.iter().zip(&doc.joints).enumerate() {
             let f = truth.frame_at(*t).ok_or_else(|| EvalError::Clip { clip: label.clip.clone(), msg: format!("hand trajectory timestamp {t} ns is no recorded frame") })?;
             let Some(gt) = hand_in_first(first, f) else { continue };
@@ -298,6 +309,12 @@ fn hands(index: &Index, truth: &Truth, labels: &[ClipLabel]) -> Result<Hands, Ev
             if doc.measured.get(i).copied().unwrap_or(false) {
                 measured += 1;
                 measured_all.extend(e.iter().copied());
+            } else if first_measured.is_none_or(|f| i < f) {
+                lead_in.extend(e.iter().copied());
+            } else if last_measured.is_some_and(|l| i > l) {
+                lead_out.extend(e.iter().copied());
+            } else {
+                gap.extend(e.iter().copied());
             }
             errs.extend(e);
         }
@@ -310,6 +327,7 @@ fn hands(index: &Index, truth: &Truth, labels: &[ClipLabel]) -> Result<Hands, Ev
     out.error_cm = Stats::of(&all);
     out.own_frame_error_cm = Stats::of(&own_all);
     out.measured_error_cm = Stats::of(&measured_all);
+    (out.lead_in_error_cm, out.gap_error_cm, out.lead_out_error_cm) = (Stats::of(&lead_in), Stats::of(&gap), Stats::of(&lead_out));
     Ok(out)
 }
 

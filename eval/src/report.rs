@@ -135,6 +135,9 @@ fn stage_markdown(s: &mut String, m: &crate::evaluate::StageMetrics) {
     let _ = writeln!(s, "| joints (cm) | mean | median | RMS | max | n |\n|---|---|---|---|---|---|");
     let _ = writeln!(s, "| all clip frames | {} |", stats_cells(&h.error_cm));
     let _ = writeln!(s, "| device-measured frames | {} |", stats_cells(&h.measured_error_cm));
+    let _ = writeln!(s, "| carried in before a clip's first measured frame | {} |", stats_cells(&h.lead_in_error_cm));
+    let _ = writeln!(s, "| interpolated between measured frames | {} |", stats_cells(&h.gap_error_cm));
+    let _ = writeln!(s, "| carried on after a clip's last measured frame | {} |", stats_cells(&h.lead_out_error_cm));
     let _ = writeln!(s, "| in each frame's own camera (estimated camera motion undone) | {} |\n", stats_cells(&h.own_frame_error_cm));
     let _ = writeln!(s, "The last row leaves stabilisation out: the gap between it and the first row is the part of the hand error that comes from the camera trajectory.\n");
     let _ = writeln!(s, "| clip | task | hand | frames | measured | mean (cm) | median (cm) | max (cm) | own-camera mean (cm) |\n|---|---|---|---|---|---|---|---|---|");
