@@ -5,7 +5,7 @@
 //! recording's `/device/hands`, the truth from `/groundtruth/camera_pose`. Prints per-clip ATE
 //! (translation RMS / max, rotation RMS) of the estimate relative to each clip's first frame,
 //! exactly as `rpx-eval` computes it, and the pooled RMS. `STAB_NO_MOVING=1` turns the
-//! moving-region mask off for comparison; `STAB_MARGIN` sets `hand_margin_px` (default 30, the
+//! moving-region mask off for comparison, `STAB_NO_PHOTO=1` the photometric step (`STAB_CLEARANCE` its hand clearance); `STAB_MARGIN` sets `hand_margin_px` (default 30, the
 //! synthetic pipeline's).
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -52,6 +52,12 @@ fn main() -> anyhow::Result<()> {
     }
     if std::env::var("STAB_NO_MOVING").is_ok() {
         params.moving = None;
+    }
+    if std::env::var("STAB_NO_PHOTO").is_ok() {
+        params.photometric = None;
+    }
+    if let (Some(c), Some(pp)) = (env("STAB_CLEARANCE"), params.photometric.as_mut()) {
+        pp.hand_clearance = c;
     }
     let (mut all_t, mut all_r) = (Vec::new(), Vec::new());
     let t0 = std::time::Instant::now();

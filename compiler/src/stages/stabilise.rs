@@ -28,7 +28,7 @@
 //! - where the static depth leaves directions free (a plain table and the wall behind it leave
 //!   the slide along their edge), those are aligned on the image against the ICP reference
 //!   ([`photometric`]: direct alignment of the reference's textured static pixels, kept only
-//!   when the texture fixes them to 2 mm). On the 81 clips of `rpx-eval full --seed 1`, whose
+//!   when the texture fixes them to 2 mm, away from the hand and what it holds). On the 81 clips of `rpx-eval full --seed 1`, whose
 //!   tables are plain and where LK keeps 0–43 of 400 seeds, ICP left one direction free in
 //!   most frames: ATE 1.19 cm / 0.70° without, 0.75 cm / 0.11° with it.
 //!
@@ -531,7 +531,8 @@ impl Stage for Stabilise {
         // 5: moving-region mask (`moving`): what no longer fits the first frame under the
         //    estimated motion is left out of tracks and ICP, and the pose re-fitted.
         // 6: directions the depth leaves free aligned on the image (`photometric`).
-        6
+        // 7: the photometric step keeps clear of what the hand holds (`hand_clearance`).
+        7
     }
     fn doc(&self) -> &'static str {
         "camera pose of every clip frame relative to the first: static mask, LK point tracks, depth, RANSAC SE(3), point-to-plane ICP, photometric alignment where the depth leaves directions free"

@@ -139,6 +139,24 @@ pub fn erode(mask: &[bool], width: usize, height: usize, r: usize) -> Vec<bool> 
     pass(&pass(mask, true), false)
 }
 
+/// `mask` dilated by `r` pixels (Chebyshev): true where any pixel of the (2r+1)² square is.
+pub fn dilate(mask: &[bool], width: usize, height: usize, r: usize) -> Vec<bool> {
+    if r == 0 || mask.len() != width * height {
+        return mask.to_vec();
+    }
+    let pass = |src: &[bool], horizontal: bool| -> Vec<bool> {
+        let mut out = vec![false; width * height];
+        for y in 0..height {
+            for x in 0..width {
+                let (c, lim) = if horizontal { (x, width) } else { (y, height) };
+                out[y * width + x] = (c.saturating_sub(r)..=(c + r).min(lim - 1)).any(|k| if horizontal { src[y * width + k] } else { src[k * width + x] });
+            }
+        }
+        out
+    };
+    pass(&pass(mask, true), false)
+}
+
 fn inside_or_near(hull: &[[f32; 2]], x: f32, y: f32, margin: f32) -> bool {
     let n = hull.len();
     let dist2_seg = |a: [f32; 2], b: [f32; 2]| {
@@ -242,6 +260,17 @@ mod tests {
         assert!(!r[100 * 100 + 5] && !r[10 * 100 + 95], "beside the arm, away from the hand");
         let e = erode(&[true; 25], 5, 5, 1);
         assert_eq!(e.iter().filter(|&&b| b).count(), 9);
+    }
+
+    #[test]
+    fn dilation_grows_a_pixel_to_a_square_clipped_at_the_border() {
+        let (w, h) = (6, 5);
+        let mut m = vec![false; w * h];
+        m[w + 1] = true;
+        let d = dilate(&m, w, h, 1);
+        let on: Vec<usize> = (0..w * h).filter(|&i| d[i]).collect();
+        assert_eq!(on, vec![0, 1, 2, w, w + 1, w + 2, 2 * w, 2 * w + 1, 2 * w + 2]);
+        assert_eq!(dilate(&m, w, h, 0), m);
     }
 
     #[test]

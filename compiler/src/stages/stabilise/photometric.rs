@@ -41,6 +41,7 @@ use rpx_core::geometry::Pose;
 
 use super::icp::DepthFrame;
 use super::lk::{GrayImage, Pyramid};
+use super::mask::dilate;
 
 /// Settings of [`refine_free`].
 #[derive(Clone, Debug, PartialEq)]
@@ -65,11 +66,16 @@ pub struct PhotoParams {
     /// The fit is kept only when its standard deviation along each free direction (robust
     /// residual scale through the inverse of the normal matrix) is below this (metres).
     pub max_sigma_m: f64,
+    /// The excluded pixels (the hand) are grown by this fraction of the image width: what the
+    /// hand holds moves with it, sits next to it and is often the most textured thing in view
+    /// (quick seed-1 recording: a held can pulled clip #2 2.3 cm off; ATE 0.47 cm with no
+    /// clearance, 0.18 with 0.04; the full recording 0.75 and 0.78).
+    pub hand_clearance: f64,
 }
 
 impl Default for PhotoParams {
     fn default() -> Self {
-        PhotoParams { min_gradient: 4.0, max_points: 3000, iterations: 12, huber_k: 1.345, min_sigma: 2.0, max_step: 0.15, max_depth_diff_m: 0.03, max_sigma_m: 0.002 }
+        PhotoParams { min_gradient: 4.0, max_points: 3000, iterations: 12, huber_k: 1.345, min_sigma: 2.0, max_step: 0.15, max_depth_diff_m: 0.03, max_sigma_m: 0.002, hand_clearance: 0.04 }
     }
 }
 
@@ -209,7 +215,8 @@ pub fn refine_free(reference: &DepthFrame, ref_image: &Pyramid, current: &DepthF
     if m == 0 || !same(ref_image.base().width, ref_image.base().height) || !same(cur_image.base().width, cur_image.base().height) || !same(current.width, current.height) {
         return None;
     }
-    let exclude = exclude.filter(|e| e.len() == reference.width * reference.height);
+    let grown = exclude.filter(|e| e.len() == reference.width * reference.height).map(|e| dilate(e, reference.width, reference.height, (p.hand_clearance.max(0.0) * reference.width as f64).round() as usize));
+    let exclude = grown.as_deref();
     let target = |l: usize| Target { image: &cur_image.levels[l].image, level: l, depth: current, exclude, max_depth_diff_m: p.max_depth_diff_m };
     let levels = ref_image.levels.len().min(cur_image.levels.len());
     let base_pts = reference_points(reference, ref_image, 0, p);
