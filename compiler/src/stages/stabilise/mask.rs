@@ -120,27 +120,16 @@ pub fn arm_corridor(hand: &[[f32; 2]]) -> Option<[[f32; 2]; 4]> {
 /// `mask` eroded by `r` pixels (Chebyshev): true only where the whole (2r+1)² square is true and
 /// inside the image.
 pub fn erode(mask: &[bool], width: usize, height: usize, r: usize) -> Vec<bool> {
-    if r == 0 || mask.len() != width * height {
-        return mask.to_vec();
-    }
-    let pass = |src: &[bool], horizontal: bool| -> Vec<bool> {
-        let mut out = vec![false; width * height];
-        for y in 0..height {
-            for x in 0..width {
-                let (c, lim) = if horizontal { (x, width) } else { (y, height) };
-                if c < r || c + r >= lim {
-                    continue;
-                }
-                out[y * width + x] = (c - r..=c + r).all(|k| if horizontal { src[y * width + k] } else { src[k * width + x] });
-            }
-        }
-        out
-    };
-    pass(&pass(mask, true), false)
+    square_filter(mask, width, height, r, false)
 }
 
 /// `mask` dilated by `r` pixels (Chebyshev): true where any pixel of the (2r+1)² square is.
 pub fn dilate(mask: &[bool], width: usize, height: usize, r: usize) -> Vec<bool> {
+    square_filter(mask, width, height, r, true)
+}
+
+/// Separable (2r+1)² square filter: any (`grow`) or all (squares reaching outside: false).
+fn square_filter(mask: &[bool], width: usize, height: usize, r: usize, grow: bool) -> Vec<bool> {
     if r == 0 || mask.len() != width * height {
         return mask.to_vec();
     }
@@ -149,7 +138,12 @@ pub fn dilate(mask: &[bool], width: usize, height: usize, r: usize) -> Vec<bool>
         for y in 0..height {
             for x in 0..width {
                 let (c, lim) = if horizontal { (x, width) } else { (y, height) };
-                out[y * width + x] = (c.saturating_sub(r)..=(c + r).min(lim - 1)).any(|k| if horizontal { src[y * width + k] } else { src[k * width + x] });
+                let at = |k: usize| if horizontal { src[y * width + k] } else { src[k * width + x] };
+                out[y * width + x] = if grow {
+                    (c.saturating_sub(r)..=(c + r).min(lim - 1)).any(at)
+                } else {
+                    c >= r && c + r < lim && (c - r..=c + r).all(at)
+                };
             }
         }
         out
