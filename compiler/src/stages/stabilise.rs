@@ -30,7 +30,7 @@
 //!   ([`photometric`]: direct alignment of the reference's textured static pixels, kept only
 //!   when the texture fixes them to 2 mm, away from the hand and what it holds). On the 81 clips of `rpx-eval full --seed 1`, whose
 //!   tables are plain and where LK keeps 0–43 of 400 seeds, ICP left one direction free in
-//!   most frames: ATE 1.19 cm / 0.70° without, 0.75 cm / 0.11° with it.
+//!   most frames: ATE 1.19 cm / 0.70° without, 0.78 cm / 0.11° with it.
 //!
 //! A frame whose fit fails (too few tracked points, no consensus) keeps the previous pose, reports
 //! 0 inliers and becomes a keyframe, so the clip still gets a trajectory.
