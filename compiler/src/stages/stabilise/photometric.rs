@@ -195,7 +195,8 @@ fn cost(pts: &[RefPoint], t: &Pose, target: &Target<'_>, k: &CameraIntrinsics, p
     if rs.len() < 20 {
         return None;
     }
-    // A fixed scale (the floor), so that two poses are compared on the same loss.
+    // A fixed scale (Huber's constant at four times the noise floor), not the robust scale of
+    // each pose's own residuals, so that two poses are compared on the same loss.
     let c = p.huber_k * p.min_sigma * 4.0;
     Some((rs.iter().map(|&r| huber(r, c).0).sum::<f64>() / rs.len() as f64, rs.len()))
 }
