@@ -189,7 +189,7 @@ fn residual(rp: &RefPoint, t: &Pose, target: &Target<'_>, k: &CameraIntrinsics) 
     Some((r, Vector6::new(dw.x, dw.y, dw.z, -ra.x, -ra.y, -ra.z)))
 }
 
-/// Robust scale and mean Huber cost of the residuals of `pts` under `t` at level `l`.
+/// Mean Huber cost of the residuals of `pts` under `t` at the target's level, and their count.
 fn cost(pts: &[RefPoint], t: &Pose, target: &Target<'_>, k: &CameraIntrinsics, p: &PhotoParams) -> Option<(f64, usize)> {
     let rs: Vec<f64> = pts.iter().filter_map(|rp| residual(rp, t, target, k).map(|x| x.0)).collect();
     if rs.len() < 20 {
@@ -206,7 +206,7 @@ fn cost(pts: &[RefPoint], t: &Pose, target: &Target<'_>, k: &CameraIntrinsics, p
 /// pyramid `ref_image`) land on the same intensities in the current frame's pyramid `cur_image`.
 /// `current`: the current frame's static depth (points are compared only where it agrees with
 /// theirs); `exclude`: full-resolution pixels of the current frame not to compare against (the
-/// hand). `None` when there is nothing to solve, too little texture, or the texture there is
+/// hand). `None` when there is nothing to solve, too little texture, or the texture there
 /// does not fix the free directions to [`PhotoParams::max_sigma_m`]; a fit whose cost did not
 /// drop comes back with the pose unchanged.
 #[allow(clippy::too_many_arguments)]
