@@ -692,6 +692,32 @@ mod tests {
     }
 
     #[test]
+    fn the_image_places_the_camera_along_the_edge_the_depth_leaves_free() {
+        // The camera slides 4 mm a frame along a floor–wall edge; the tracked points are made
+        // useless (no fit reaches min_points), as on the plain tables of the synthetic person's
+        // rooms, so ICP alone keeps the camera where it was along the edge.
+        let (k, render) = photometric::tests::scene();
+        let run = |photometric: Option<PhotoParams>| {
+            let mut s = Stabiliser::new(StabiliseParams { points: 50, min_points: 100_000, photometric, ..Default::default() });
+            let mut last = 0.0;
+            for i in 0..10 {
+                let truth = Pose::from_parts(nalgebra::Translation3::new(0.004 * i as f64, 0.0, 0.0), nalgebra::UnitQuaternion::identity());
+                let (img, depth) = render(&truth);
+                let r = s.step(&img, &depth, &k, &[]);
+                last = (r.pose.translation.vector - truth.translation.vector).norm();
+                if i > 0 {
+                    assert_eq!(r.free_dims, 1, "frame {i}: the floor and the wall leave one direction");
+                }
+            }
+            last
+        };
+        let with = run(Some(PhotoParams::default()));
+        let without = run(None);
+        assert!(with < 0.002, "with the photometric step: {with} m off after 3.6 cm");
+        assert!(without > 0.03, "ICP alone keeps the camera still along the edge: {without} m off");
+    }
+
+    #[test]
     fn recovers_a_known_camera_motion_and_ignores_the_hand() {
         let k = CameraIntrinsics::pinhole(160, 120, 140.0, 140.0, 79.5, 59.5);
         let mut s = Stabiliser::new(StabiliseParams { points: 150, ..Default::default() });

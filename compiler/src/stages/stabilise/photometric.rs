@@ -284,11 +284,13 @@ pub fn refine_free(reference: &DepthFrame, ref_image: &Pyramid, current: &DepthF
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
     use crate::stages::stabilise::icp::IcpParams;
 
-    fn scene() -> (CameraIntrinsics, impl Fn(&Pose) -> (GrayImage, Vec<f32>)) {
+    /// A textured floor 0.4 m below the camera and a plain wall 1.5 m ahead (camera at `pose`,
+    /// in the first camera's frame): the depth leaves the slide along x free.
+    pub(in crate::stages::stabilise) fn scene() -> (CameraIntrinsics, impl Fn(&Pose) -> (GrayImage, Vec<f32>)) {
         // A floor (y = 0.4 m below the camera, x/z textured) and a plain wall at z = 1.5 m: the
         // depth leaves x free (the line where they meet), the floor's texture does not.
         let k = CameraIntrinsics::pinhole(160, 120, 140.0, 140.0, 79.5, 59.5);
