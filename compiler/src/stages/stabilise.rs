@@ -28,9 +28,10 @@
 //! - where the static depth leaves directions free (a plain table and the wall behind it leave
 //!   the slide along their edge), those are aligned on the image against the ICP reference
 //!   ([`photometric`]: direct alignment of the reference's textured static pixels, kept only
-//!   when the texture fixes them to 2 mm, away from the hand and what it holds). On the 81 clips of `rpx-eval full --seed 1`, whose
-//!   tables are plain and where LK keeps 0–43 of 400 seeds, ICP left one direction free in
-//!   most frames: ATE 1.19 cm / 0.70° without, 0.78 cm / 0.11° with it.
+//!   when the texture fixes them to 2 mm, away from the hand and what it holds). On the clips
+//!   of `rpx-eval full --seed 1`, whose tables are plain and where LK keeps 0–43 of 400 seeds,
+//!   ICP left one direction free in most frames: ATE 1.19 cm / 0.70° without, 0.78 cm / 0.11°
+//!   with it.
 //!
 //! A frame whose fit fails (too few tracked points, no consensus) keeps the previous pose, reports
 //! 0 inliers and becomes a keyframe, so the clip still gets a trajectory.
@@ -64,7 +65,7 @@ use self::icp::{align, residuals, DepthFrame, IcpParams};
 use self::lk::{good_features, track_forward_backward, GrayImage, LkParams, Pyramid};
 use self::mask::{erode, static_mask, HandMask};
 use self::moving::{MovingMask, MovingParams};
-use self::photometric::{refine_free, PhotoParams};
+use self::photometric::{refine_free, PhotoParams, PhotoReference};
 use super::clips::ClipSpan;
 use super::hands::landmarks_input;
 use super::ingest::FrameIndex;
@@ -181,6 +182,15 @@ struct Track {
     anchor: Point3<f64>,
 }
 
+/// The frame ICP and the photometric step align to.
+struct Reference {
+    depth: DepthFrame,
+    /// Its camera in the first frame.
+    pose: Pose,
+    /// Its textured static pixels (with [`StabiliseParams::photometric`]).
+    photo: Option<PhotoReference>,
+}
+
 /// Streaming camera-motion estimator: feed frames in order with [`Stabiliser::step`].
 pub struct Stabiliser {
     params: StabiliseParams,
@@ -190,9 +200,7 @@ pub struct Stabiliser {
     key_pose: Pose,
     last_pose: Pose,
     /// ICP reference: a frame's static depth and its pose in the first frame.
-    reference: Option<(DepthFrame, Pose)>,
-    /// The ICP reference frame's image (for [`photometric`]).
-    reference_image: Option<Pyramid>,
+    reference: Option<Reference>,
     /// Moving regions of the last frame (with ICP and [`StabiliseParams::moving`]).
     moving: Option<MovingMask>,
     frame: u64,
@@ -269,7 +277,7 @@ fn lift(k: &CameraIntrinsics, u: f32, v: f32, z: f32) -> Point3<f64> {
 
 impl Stabiliser {
     pub fn new(params: StabiliseParams) -> Self {
-        Stabiliser { params, prev: None, tracks: vec![], seeded: 0, key_pose: Pose::identity(), last_pose: Pose::identity(), reference: None, reference_image: None, moving: None, frame: 0 }
+        Stabiliser { params, prev: None, tracks: vec![], seeded: 0, key_pose: Pose::identity(), last_pose: Pose::identity(), reference: None, moving: None, frame: 0 }
     }
 
     /// The moving regions found up to the last frame (`None` without ICP or the moving mask).
@@ -295,9 +303,8 @@ impl Stabiliser {
         let Some(prev) = self.prev.take() else {
             self.tracks.clear();
             self.reseed(&pyr, depth_m, k, &hand);
-            self.reference_image = self.params.photometric.as_ref().filter(|_| depth_frame.is_some()).map(|_| pyr.clone());
+            self.reference = depth_frame.map(|d| self.reference_at(d, Pose::identity(), &pyr));
             self.prev = Some(pyr);
-            self.reference = depth_frame.map(|d| (d, Pose::identity()));
             self.moving = self.params.moving.as_ref().filter(|_| self.params.icp.is_some()).map(|mp| MovingMask::new(w, h, mp));
             let n = self.tracks.len() as u32;
             return FramePose { pose: Pose::identity(), tracked: n, inliers: n, held: false, refined: false, icp_inliers: 0, dynamic_fraction: 0.0, free_dims: 0 };
@@ -415,7 +422,7 @@ impl Stabiliser {
     /// The moving-region mask after this frame: `mask` (the previous frame's) updated from the
     /// residuals of `full` (all of the frame's static depth) against the ICP reference at `pose`.
     fn update_moving(&self, mask: MovingMask, full: &DepthFrame, pose: &Pose) -> MovingMask {
-        let (Some(mp), Some(ip), Some((reference, ref_pose))) = (&self.params.moving, &self.params.icp, &self.reference) else { return mask };
+        let (Some(mp), Some(ip), Some(Reference { depth: reference, pose: ref_pose, .. })) = (&self.params.moving, &self.params.icp, &self.reference) else { return mask };
         if mask.width != full.width || mask.height != full.height {
             return mask;
         }
@@ -435,24 +442,28 @@ impl Stabiliser {
         let ip = p.icp.as_ref()?;
         let (w, h) = (current.width, current.height);
         let ip = IcpParams { stride: icp_stride(w, h, p.icp_points), ..ip.clone() };
-        let Some((reference, ref_pose)) = &self.reference else {
-            self.reference = Some((current.clone(), *guess));
-            self.reference_image = p.photometric.as_ref().map(|_| image.clone());
+        let Some(reference) = &self.reference else {
+            self.reference = Some(self.reference_at(current.clone(), *guess, image));
             return None;
         };
-        let fit = align(reference, current, &(ref_pose.inverse() * guess), &ip).ok().filter(|f| f.overlap() >= p.icp_min_overlap)?;
+        let fit = align(&reference.depth, current, &(reference.pose.inverse() * guess), &ip).ok().filter(|f| f.overlap() >= p.icp_min_overlap)?;
         let mut t_ref_cur = fit.pose;
-        if let (Some(pp), Some(ref_image), false) = (&p.photometric, &self.reference_image, fit.free.is_empty()) {
-            if let Some(photo) = refine_free(reference, ref_image, current, image, &reference.intrinsics, &fit.pose, &fit.free, Some(exclude), pp) {
+        if let (Some(pp), Some(photo_ref), false) = (&p.photometric, &reference.photo, fit.free.is_empty()) {
+            if let Some(photo) = refine_free(photo_ref, current, image, &reference.depth.intrinsics, &fit.pose, &fit.free, Some(exclude), pp) {
                 t_ref_cur = photo.pose;
             }
         }
-        let pose = ref_pose * t_ref_cur;
+        let pose = reference.pose * t_ref_cur;
         if fit.overlap() < p.icp_keyframe_overlap {
-            self.reference = Some((current.clone(), pose));
-            self.reference_image = p.photometric.as_ref().map(|_| image.clone());
+            self.reference = Some(self.reference_at(current.clone(), pose, image));
         }
-        Some((pose, fit.inliers as u32, fit.degenerate_dims))
+        Some((pose, fit.inliers as u32, fit.degenerate_dims()))
+    }
+
+    /// `depth` (a frame's static depth, its camera at `pose`, its image `image`) as the reference.
+    fn reference_at(&self, depth: DepthFrame, pose: Pose, image: &Pyramid) -> Reference {
+        let photo = self.params.photometric.as_ref().map(|pp| PhotoReference::new(&depth, image, pp));
+        Reference { depth, pose, photo }
     }
 
     /// `T_key_cur` (p_key = T · p_cur) and which correspondences are inliers.

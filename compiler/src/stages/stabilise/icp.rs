@@ -41,7 +41,7 @@
 //! let reference = DepthFrame::new(&wall(&Pose::identity()), &k, &all, &p);
 //! let current = DepthFrame::new(&wall(&truth), &k, &all, &p);
 //! let fit = align(&reference, &current, &Pose::identity(), &p).unwrap();
-//! assert_eq!(fit.degenerate_dims, 3);
+//! assert_eq!(fit.degenerate_dims(), 3);
 //! assert!((fit.pose.translation.vector.z - 0.03).abs() < 1e-3);
 //! assert!(fit.pose.rotation.angle_to(&truth.rotation).to_degrees() < 0.1);
 //! ```
@@ -223,14 +223,17 @@ pub struct IcpFit {
     pub sampled: usize,
     /// Robust RMS of the inlier residuals (metres).
     pub rms_m: f64,
-    /// Directions left at the initial guess (0 when the geometry constrains all six).
-    pub degenerate_dims: usize,
-    /// Those directions: unit twists (ω, τ) of `T ← exp(ξ) T`, from the last iteration.
+    /// Directions left at the initial guess (none when the geometry constrains all six): unit
+    /// twists (ω, τ) of `T ← exp(ξ) T`, from the last iteration.
     pub free: Vec<Vector6<f64>>,
     pub iterations: usize,
 }
 
 impl IcpFit {
+    /// How many directions were left at the initial guess.
+    pub fn degenerate_dims(&self) -> usize {
+        self.free.len()
+    }
     /// Inliers over sampled points: how much of the current frame the reference explains.
     pub fn overlap(&self) -> f64 {
         self.inliers as f64 / self.sampled.max(1) as f64
@@ -271,7 +274,7 @@ pub fn align(reference: &DepthFrame, current: &DepthFrame, init: &Pose, p: &IcpP
     // (q = T p_cur, reference normal, residual) of the current iteration's pairs.
     let mut pairs: Vec<(Vector3<f64>, Vector3<f64>, f64)> = Vec::with_capacity(src.len());
     let mut abs_r: Vec<f64> = Vec::with_capacity(src.len());
-    let mut fit = IcpFit { pose: t, inliers: 0, sampled: src.len(), rms_m: 0.0, degenerate_dims: 0, free: Vec::new(), iterations: 0 };
+    let mut fit = IcpFit { pose: t, inliers: 0, sampled: src.len(), rms_m: 0.0, free: Vec::new(), iterations: 0 };
     for it in 0..p.iterations.max(1) {
         pairs.clear();
         let rot = t.rotation.to_rotation_matrix();
@@ -322,12 +325,10 @@ pub fn align(reference: &DepthFrame, current: &DepthFrame, init: &Pose, p: &IcpP
             return Err(IcpError::Degenerate);
         }
         let mut xi = Vector6::<f64>::zeros();
-        let mut skipped = 0;
         let mut free = Vec::new();
         for k in 0..6 {
             let lam = eig.eigenvalues[k];
             if lam < p.degenerate_ratio * top {
-                skipped += 1;
                 free.push(eig.eigenvectors.column(k).into_owned());
                 continue;
             }
@@ -337,7 +338,7 @@ pub fn align(reference: &DepthFrame, current: &DepthFrame, init: &Pose, p: &IcpP
         let omega = Vector3::new(xi[0], xi[1], xi[2]);
         let tau = Vector3::new(xi[3], xi[4], xi[5]);
         t = Pose::from_parts(Translation3::from(tau), UnitQuaternion::from_scaled_axis(omega)) * t;
-        fit = IcpFit { pose: t, inliers, sampled: src.len(), rms_m: (sq / wsum.max(1e-12)).sqrt(), degenerate_dims: skipped, free, iterations: it + 1 };
+        fit = IcpFit { pose: t, inliers, sampled: src.len(), rms_m: (sq / wsum.max(1e-12)).sqrt(), free, iterations: it + 1 };
         let small = omega.norm() < 1e-6 && tau.norm() < 1e-6;
         if small && gate <= p.min_dist_m {
             break;
@@ -474,7 +475,7 @@ pub(super) mod tests {
             let fit = align(&reference, &current, &init, &p).expect("aligned");
             let (et, er) = errors(&fit.pose, &truth);
             assert!(et < 1e-3 && er < 0.05, "error {:.2} mm {:.3}° (init {:?})", et * 1e3, er, init);
-            assert_eq!(fit.degenerate_dims, 0);
+            assert_eq!(fit.degenerate_dims(), 0);
             assert!(fit.overlap() > 0.8, "overlap {}", fit.overlap());
         }
     }
@@ -525,7 +526,7 @@ pub(super) mod tests {
         // The guess knows the in-plane motion (5 mm sideways) but not the depth.
         let init = pose_from_axis_angle(Vector3::zeros(), Vector3::new(0.005, 0.0, 0.0));
         let fit = align(&reference, &current, &init, &p).expect("aligned");
-        assert_eq!(fit.degenerate_dims, 3, "x, y and the roll are free");
+        assert_eq!(fit.degenerate_dims(), 3, "x, y and the roll are free");
         let t = fit.pose.translation.vector;
         assert!((t.z - 0.03).abs() < 1e-3, "depth fixed: {t:?}");
         assert!((t.x - 0.005).abs() < 1e-3 && t.y.abs() < 1e-3, "in-plane translation kept from the guess: {t:?}");

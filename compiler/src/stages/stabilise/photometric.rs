@@ -19,7 +19,7 @@
 //! use nalgebra::{Vector3, Vector6};
 //! use rpx_compiler::stages::stabilise::icp::{DepthFrame, IcpParams};
 //! use rpx_compiler::stages::stabilise::lk::{GrayImage, Pyramid};
-//! use rpx_compiler::stages::stabilise::photometric::{refine_free, PhotoParams};
+//! use rpx_compiler::stages::stabilise::photometric::{refine_free, PhotoParams, PhotoReference};
 //! use rpx_core::camera::CameraIntrinsics;
 //! use rpx_core::geometry::Pose;
 //! // A textured wall 1 m in front of the camera; the camera moved 2 cm sideways. The wall's
@@ -31,7 +31,8 @@
 //! let reference = DepthFrame::new(&depth, &k, &vec![true; 160 * 120], &IcpParams::default());
 //! let (ref_img, cur_img) = (Pyramid::new(&render(0.0), 3), Pyramid::new(&render(0.02), 3));
 //! let x = Vector6::new(0.0, 0.0, 0.0, 1.0, 0.0, 0.0);
-//! let fit = refine_free(&reference, &ref_img, &reference, &cur_img, &k, &Pose::identity(), &[x], None, &PhotoParams::default()).unwrap();
+//! let p = PhotoParams::default();
+//! let fit = refine_free(&PhotoReference::new(&reference, &ref_img, &p), &reference, &cur_img, &k, &Pose::identity(), &[x], None, &p).unwrap();
 //! assert!((fit.pose.translation.vector.x - 0.02).abs() < 1e-3);
 //! assert!(fit.cost < fit.cost_before);
 //! ```
@@ -92,9 +93,32 @@ pub struct PhotoFit {
 }
 
 /// One reference pixel at a pyramid level: its point in the reference camera and intensity.
+#[derive(Clone, Debug)]
 struct RefPoint {
     p: Vector3<f64>,
     intensity: f32,
+}
+
+/// What [`refine_free`] aligns against: a reference frame's static textured pixels per pyramid
+/// level, chosen once per reference (the ICP reference changes rarely; every frame is aligned
+/// to it).
+#[derive(Clone, Debug)]
+pub struct PhotoReference {
+    width: usize,
+    height: usize,
+    /// Per pyramid level (0: full resolution).
+    levels: Vec<Vec<RefPoint>>,
+}
+
+impl PhotoReference {
+    /// The pixels of `reference`'s surfels (static depth) with image gradient in `image` (the
+    /// same frame's pyramid); empty when the sizes differ.
+    pub fn new(reference: &DepthFrame, image: &Pyramid, p: &PhotoParams) -> PhotoReference {
+        let (width, height) = (reference.width, reference.height);
+        let sized = image.base().width == width && image.base().height == height;
+        let levels = if sized { (0..image.levels.len()).map(|l| reference_points(reference, image, l, p)).collect() } else { Vec::new() };
+        PhotoReference { width, height, levels }
+    }
 }
 
 /// Reference pixels of level `l`: static (a surfel at the full-resolution pixel) with gradient.
@@ -202,31 +226,30 @@ fn cost(pts: &[RefPoint], t: &Pose, target: &Target<'_>, k: &CameraIntrinsics, p
 }
 
 /// `T_ref_cur` moved along `free` (unit twists, as [`IcpFit::free`](super::icp::IcpFit::free))
-/// so that the `reference` frame's static textured pixels (its [`DepthFrame`] surfels, its image
-/// pyramid `ref_image`) land on the same intensities in the current frame's pyramid `cur_image`.
+/// so that the reference frame's static textured pixels ([`PhotoReference`]) land on the same
+/// intensities in the current frame's pyramid `cur_image`.
 /// `current`: the current frame's static depth (points are compared only where it agrees with
 /// theirs); `exclude`: full-resolution pixels of the current frame not to compare against (the
 /// hand). `None` when there is nothing to solve, too little texture, or the texture there
 /// does not fix the free directions to [`PhotoParams::max_sigma_m`]; a fit whose cost did not
 /// drop comes back with the pose unchanged.
 #[allow(clippy::too_many_arguments)]
-pub fn refine_free(reference: &DepthFrame, ref_image: &Pyramid, current: &DepthFrame, cur_image: &Pyramid, k: &CameraIntrinsics, t_ref_cur: &Pose, free: &[Vector6<f64>], exclude: Option<&[bool]>, p: &PhotoParams) -> Option<PhotoFit> {
+pub fn refine_free(reference: &PhotoReference, current: &DepthFrame, cur_image: &Pyramid, k: &CameraIntrinsics, t_ref_cur: &Pose, free: &[Vector6<f64>], exclude: Option<&[bool]>, p: &PhotoParams) -> Option<PhotoFit> {
     let m = free.len();
     let same = |w: usize, h: usize| w == reference.width && h == reference.height;
-    if m == 0 || !same(ref_image.base().width, ref_image.base().height) || !same(cur_image.base().width, cur_image.base().height) || !same(current.width, current.height) {
+    if m == 0 || reference.levels.is_empty() || !same(cur_image.base().width, cur_image.base().height) || !same(current.width, current.height) {
         return None;
     }
     let grown = exclude.filter(|e| e.len() == reference.width * reference.height).map(|e| dilate(e, reference.width, reference.height, (p.hand_clearance.max(0.0) * reference.width as f64).round() as usize));
     let exclude = grown.as_deref();
     let target = |l: usize| Target { image: &cur_image.levels[l].image, level: l, depth: current, exclude, max_depth_diff_m: p.max_depth_diff_m };
-    let levels = ref_image.levels.len().min(cur_image.levels.len());
-    let base_pts = reference_points(reference, ref_image, 0, p);
-    let (cost_before, _) = cost(&base_pts, t_ref_cur, &target(0), k, p)?;
+    let levels = reference.levels.len().min(cur_image.levels.len());
+    let base_pts = &reference.levels[0];
+    let (cost_before, _) = cost(base_pts, t_ref_cur, &target(0), k, p)?;
     let mut t = *t_ref_cur;
     let mut moved = DVector::<f64>::zeros(m);
     for l in (0..levels).rev() {
-        let pts = if l == 0 { None } else { Some(reference_points(reference, ref_image, l, p)) };
-        let pts = pts.as_deref().unwrap_or(&base_pts);
+        let pts = &reference.levels[l];
         let tg = target(l);
         for _ in 0..p.iterations {
             let res: Vec<(f64, Vector6<f64>)> = pts.iter().filter_map(|rp| residual(rp, &t, &tg, k)).collect();
@@ -275,7 +298,7 @@ pub fn refine_free(reference: &DepthFrame, ref_image: &Pyramid, current: &DepthF
     if (0..m).any(|i| !(cov[(i, i)].sqrt() <= p.max_sigma_m)) {
         return None;
     }
-    let (after, n) = cost(&base_pts, &t, &target(0), k, p)?;
+    let (after, n) = cost(base_pts, &t, &target(0), k, p)?;
     if after < cost_before {
         Some(PhotoFit { pose: t, cost_before, cost: after, points: n })
     } else {
@@ -332,9 +355,10 @@ pub(super) mod tests {
         let current = DepthFrame::new(&d1, &k, &all, &ip);
         // ICP alone: x is free and stays at the guess (no motion).
         let icp = crate::stages::stabilise::icp::align(&reference, &current, &Pose::identity(), &ip).unwrap();
-        assert_eq!(icp.degenerate_dims, 1, "the floor and the wall leave one direction");
+        assert_eq!(icp.degenerate_dims(), 1, "the floor and the wall leave one direction");
         assert!(icp.pose.translation.vector.x.abs() < 1e-3);
-        let fit = refine_free(&reference, &Pyramid::new(&img0, 4), &current, &Pyramid::new(&img1, 4), &k, &icp.pose, &icp.free, None, &PhotoParams::default()).unwrap();
+        let p = PhotoParams::default();
+        let fit = refine_free(&PhotoReference::new(&reference, &Pyramid::new(&img0, 4), &p), &current, &Pyramid::new(&img1, 4), &k, &icp.pose, &icp.free, None, &p).unwrap();
         let err = (fit.pose.translation.vector - truth.translation.vector).norm();
         assert!(err < 2e-3, "photometric fit {:?} vs the truth's 3 cm (err {err})", fit.pose.translation.vector);
         assert!(fit.cost < 0.5 * fit.cost_before);
@@ -351,8 +375,10 @@ pub(super) mod tests {
         let reference = DepthFrame::new(&d0, &k, &vec![true; 160 * 120], &ip);
         let x = Vector6::new(0.0, 0.0, 0.0, 1.0, 0.0, 0.0);
         let pyr = Pyramid::new(&flat, 3);
-        assert!(refine_free(&reference, &pyr, &reference, &pyr, &k, &Pose::identity(), &[x], None, &PhotoParams::default()).is_none(), "no gradient: nothing to compare");
-        assert!(refine_free(&reference, &pyr, &reference, &pyr, &k, &Pose::identity(), &[], None, &PhotoParams::default()).is_none(), "no free direction");
+        let p = PhotoParams::default();
+        let flat_ref = PhotoReference::new(&reference, &pyr, &p);
+        assert!(refine_free(&flat_ref, &reference, &pyr, &k, &Pose::identity(), &[x], None, &p).is_none(), "no gradient: nothing to compare");
+        assert!(refine_free(&flat_ref, &reference, &pyr, &k, &Pose::identity(), &[], None, &p).is_none(), "no free direction");
     }
 
     #[test]
@@ -373,7 +399,8 @@ pub(super) mod tests {
         let reference = DepthFrame::new(&d0, &k, &vec![true; 160 * 120], &ip);
         let current = DepthFrame::new(&d1, &k, &vec![true; 160 * 120], &ip);
         let x = Vector6::new(0.0, 0.0, 0.0, 1.0, 0.0, 0.0);
-        let fit = refine_free(&reference, &Pyramid::new(&img0, 4), &current, &Pyramid::new(&img1, 4), &k, &Pose::identity(), &[x], Some(&hand), &PhotoParams::default()).unwrap();
+        let p = PhotoParams::default();
+        let fit = refine_free(&PhotoReference::new(&reference, &Pyramid::new(&img0, 4), &p), &current, &Pyramid::new(&img1, 4), &k, &Pose::identity(), &[x], Some(&hand), &p).unwrap();
         assert!((fit.pose.translation.vector.x + 0.02).abs() < 2e-3, "{:?}", fit.pose.translation.vector);
     }
 }
