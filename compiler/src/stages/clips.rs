@@ -84,30 +84,20 @@ pub fn split(active: &[bool], ts: &[u64], max_gap_ns: u64, min_len_ns: u64) -> V
 
 /// Active runs with gaps ≤ `max_gap_ns` merged (none dropped).
 fn merged_runs(active: &[bool], ts: &[u64], max_gap_ns: u64) -> Vec<(usize, usize)> {
-    let mut runs: Vec<(usize, usize)> = Vec::new();
-    let mut i = 0;
     let n = active.len().min(ts.len());
-    while i < n {
-        if !active[i] {
-            i += 1;
-            continue;
-        }
-        let s = i;
-        while i + 1 < n && active[i + 1] {
-            i += 1;
-        }
+    let mut runs: Vec<(usize, usize)> = Vec::new();
+    for i in (0..n).filter(|&i| active[i]) {
         match runs.last_mut() {
-            // The gap is the time between the previous run's last active frame and this one's first.
-            Some(last) if ts[s].saturating_sub(ts[last.1]) <= max_gap_ns => last.1 = i,
-            _ => runs.push((s, i)),
+            Some(last) if last.1 + 1 == i => last.1 = i,
+            _ => runs.push((i, i)),
         }
-        i += 1;
     }
-    runs
+    merge_close(&runs, ts, max_gap_ns)
 }
 
 /// `runs` (inclusive, in order) with each gap of at most `max_gap_ns` (last frame of one to the
-/// first of the next) merged: after [`extend_runs`] two runs can come that close.
+/// first of the next) merged: the active runs, and again after [`extend_runs`], which can bring
+/// two runs that close.
 pub fn merge_close(runs: &[(usize, usize)], ts: &[u64], max_gap_ns: u64) -> Vec<(usize, usize)> {
     let mut out: Vec<(usize, usize)> = Vec::with_capacity(runs.len());
     for &(a, b) in runs {
