@@ -116,12 +116,10 @@ pub struct Hands {
     /// The same, over frames the device measured (not interpolated).
     pub measured_error_cm: Option<Stats>,
     /// Over the frames hand3d carried the hand into: before a clip's first measured frame, in
-    /// the gaps between measured frames, after its last (default: reports without them).
-    #[serde(default)]
+    /// the gaps between measured frames, after its last (None in reports from before them: a
+    /// missing `Option` field deserialises as None).
     pub lead_in_error_cm: Option<Stats>,
-    #[serde(default)]
     pub gap_error_cm: Option<Stats>,
-    #[serde(default)]
     pub lead_out_error_cm: Option<Stats>,
     /// Pooled error in each frame's own camera (see [`ClipHands::own_frame_error_cm`]).
     pub own_frame_error_cm: Option<Stats>,
