@@ -69,7 +69,7 @@ fn spread_of(index: &Index, truth: &Truth, rows: &[usize], params: &KeypointPara
         let mut set = PatchSet::from_document(&doc, &bytes, &label).map_err(|e| e.to_string())?;
         let traj = index.trajectory(clip).map_err(|e| format!("{label}: {e}"))?.ok_or_else(|| format!("{label}: no hand trajectory"))?;
         // As rpx-exec: no keypoint on the person's hand in the first frame.
-        if let Some(first) = traj.joints.first() {
+        if let Some(first) = traj.joints_at(doc.frame) {
             set.mask_hand(&HandPose { handedness: Handedness::Right, joints: *first, confidence: [1.0; 21] });
         }
         sets.push(set);

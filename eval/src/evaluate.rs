@@ -123,6 +123,10 @@ pub struct Hands {
     pub lead_out_error_cm: Option<Stats>,
     /// Pooled error in each frame's own camera (see [`ClipHands::own_frame_error_cm`]).
     pub own_frame_error_cm: Option<Stats>,
+    /// Frames of the clips with a trajectory, and of those the frames before a trajectory starts
+    /// (the hand entering the view before its first measurement: no joints, not scored).
+    pub clip_frames: Option<usize>,
+    pub unjointed_frames: Option<usize>,
     pub missing: Vec<String>,
 }
 
@@ -273,7 +277,8 @@ fn stabilisation(index: &Index, truth: &Truth, labels: &[ClipLabel]) -> Result<S
 }
 
 fn hands(index: &Index, truth: &Truth, labels: &[ClipLabel]) -> Result<Hands, EvalError> {
-    let mut out = Hands { clips: vec![], error_cm: None, measured_error_cm: None, lead_in_error_cm: None, gap_error_cm: None, lead_out_error_cm: None, own_frame_error_cm: None, missing: vec![] };
+    let mut out = Hands { clips: vec![], error_cm: None, measured_error_cm: None, lead_in_error_cm: None, gap_error_cm: None, lead_out_error_cm: None, own_frame_error_cm: None, clip_frames: None, unjointed_frames: None, missing: vec![] };
+    let (mut clip_frames, mut unjointed) = (0, 0);
     let (mut all, mut measured_all, mut own_all) = (vec![], vec![], vec![]);
     let (mut lead_in, mut gap, mut lead_out) = (vec![], vec![], vec![]);
     for (clip, label) in index.clips().iter().zip(labels) {
@@ -281,11 +286,13 @@ fn hands(index: &Index, truth: &Truth, labels: &[ClipLabel]) -> Result<Hands, Ev
             out.missing.push(label.clip.clone());
             continue;
         };
-        // The clip's first frame: the first camera frame that M is expressed in.
-        let first = doc.timestamps_ns.first().and_then(|&t| truth.frame_at(t));
-        let Some(first) = first else {
-            return Err(EvalError::Clip { clip: label.clip.clone(), msg: "the hand trajectory's first timestamp is no recorded frame".into() });
+        // The clip's first frame: the camera frame that M is expressed in (the trajectory itself
+        // may start later, at the hand's first measurement).
+        let Some(first) = truth.frame_at(clip.start_ns) else {
+            return Err(EvalError::Clip { clip: label.clip.clone(), msg: "the clip's first timestamp is no recorded frame".into() });
         };
+        clip_frames += clip.frames() as usize;
+        unjointed += (clip.frames() as usize).saturating_sub(doc.frames.len());
         let cam: std::collections::HashMap<u64, Isometry3<f64>> = camera_doc(index, clip)?
             .map(|d| d.timestamps_ns.iter().zip(d.rotation_wxyz.iter().zip(&d.translation_m)).map(|(t, (q, p))| (*t, iso_wxyz(*q, *p))).collect())
             .unwrap_or_default();
@@ -326,6 +333,7 @@ fn hands(index: &Index, truth: &Truth, labels: &[ClipLabel]) -> Result<Hands, Ev
     out.own_frame_error_cm = Stats::of(&own_all);
     out.measured_error_cm = Stats::of(&measured_all);
     (out.lead_in_error_cm, out.gap_error_cm, out.lead_out_error_cm) = (Stats::of(&lead_in), Stats::of(&gap), Stats::of(&lead_out));
+    (out.clip_frames, out.unjointed_frames) = (Some(clip_frames), Some(unjointed));
     Ok(out)
 }
 

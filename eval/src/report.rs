@@ -133,13 +133,16 @@ fn stage_markdown(s: &mut String, m: &crate::evaluate::StageMetrics) {
     let h = &m.hands;
     let _ = writeln!(s, "\n## Hand joints (hand3d vs ground-truth joints in the clip's first camera frame)\n");
     let _ = writeln!(s, "| joints (cm) | mean | median | RMS | max | n |\n|---|---|---|---|---|---|");
-    let _ = writeln!(s, "| all clip frames | {} |", stats_cells(&h.error_cm));
+    let _ = writeln!(s, "| all trajectory frames | {} |", stats_cells(&h.error_cm));
     let _ = writeln!(s, "| device-measured frames | {} |", stats_cells(&h.measured_error_cm));
     let _ = writeln!(s, "| carried in before a clip's first measured frame | {} |", stats_cells(&h.lead_in_error_cm));
     let _ = writeln!(s, "| interpolated between measured frames | {} |", stats_cells(&h.gap_error_cm));
     let _ = writeln!(s, "| carried on after a clip's last measured frame | {} |", stats_cells(&h.lead_out_error_cm));
     let _ = writeln!(s, "| in each frame's own camera (estimated camera motion undone) | {} |\n", stats_cells(&h.own_frame_error_cm));
     let _ = writeln!(s, "The last row leaves stabilisation out: the gap between it and the first row is the part of the hand error that comes from the camera trajectory.\n");
+    if let (Some(all), Some(none)) = (h.clip_frames, h.unjointed_frames) {
+        let _ = writeln!(s, "A trajectory starts at its clip's first measured hand (hand3d `lead_in = \"drop\"`): {none} of the {all} clip frames come before that, the hand entering the view unmeasured; they carry no joints and are not scored.\n");
+    }
     let _ = writeln!(s, "| clip | task | hand | frames | measured | mean (cm) | median (cm) | max (cm) | own-camera mean (cm) |\n|---|---|---|---|---|---|---|---|---|");
     for c in &h.clips {
         let _ = writeln!(s, "| {} | {} | {} | {} | {} | {:.3} | {:.3} | {:.3} | {} |", c.clip, c.task.as_deref().unwrap_or("none"), c.handedness, c.frames, c.measured_frames, c.error_cm.mean, c.error_cm.median, c.error_cm.max, opt(c.own_frame_error_cm.map(|x| x.mean)));

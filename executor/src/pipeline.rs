@@ -449,9 +449,10 @@ fn imitate_steps(index: &Index, models: &Models, obs: &Observation, command: &st
         } else {
             return Err(cerr(format!("{} timestamps for {} hand poses", traj.timestamps_ns.len(), hands.len())));
         };
-        // The person's hand is in the first frame too; keypoints belong on the scene.
-        if let (Some(set), Some(first)) = (sets.last_mut(), hands.first()) {
-            set.mask_hand(first);
+        // The person's hand is in the first frame too; keypoints belong on the scene. A hand
+        // not measured there yet is entering the view, at most at its border: nothing to mask.
+        if let (Some(set), Some(first)) = (sets.last_mut(), traj.joints_at(doc.frame)) {
+            set.mask_hand(&HandPose { handedness, joints: *first, confidence: [1.0; 21] });
         }
         demos.push(Demonstration { label, keypoints: Vec::new(), hands, times_s });
     }

@@ -37,13 +37,15 @@ pub struct CameraTrajectoryDoc {
 }
 
 /// `hand3d`: the trajectory M of the paper — 21 MediaPipe-order joints of the manipulating hand
-/// per clip frame, metric, in the clip's first camera frame.
+/// per clip frame, metric, in the clip's first camera frame. It may start after that frame: the
+/// frames before the hand was first measured (entering the view) carry no joints.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct HandTrajectoryDoc {
     pub format: u32,
     pub clip: ObjectId,
     /// "left" or "right": the hand followed through the clip.
     pub handedness: String,
+    /// Recording frame indices, consecutive, ending at the clip's last frame.
     pub frames: Vec<u64>,
     pub timestamps_ns: Vec<u64>,
     /// `joints[t][j]`, metres, first camera frame.
@@ -97,5 +99,24 @@ macro_rules! json_doc {
 }
 json_doc!(CameraTrajectoryDoc);
 json_doc!(HandTrajectoryDoc);
+
+impl HandTrajectoryDoc {
+    /// The joints at recording frame `frame`, if the trajectory covers it.
+    pub fn joints_at(&self, frame: u64) -> Option<&[[f32; 3]; 21]> {
+        self.frames.iter().position(|&f| f == frame).and_then(|i| self.joints.get(i))
+    }
+}
 json_doc!(FirstFrameDescriptorsDoc);
 json_doc!(CaptionDoc);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_trajectory_that_starts_late_has_no_joints_before_its_first_frame() {
+        let doc = HandTrajectoryDoc { format: SKILL_FORMAT, clip: blake3::hash(b"clip").into(), handedness: "right".into(), frames: vec![12, 13], timestamps_ns: vec![0, 1], joints: vec![[[0.1; 3]; 21], [[0.2; 3]; 21]], measured: vec![true, true], residual_m: vec![0.0; 2] };
+        assert_eq!(doc.joints_at(10), None);
+        assert_eq!(doc.joints_at(13).map(|j| j[0][0]), Some(0.2));
+    }
+}
