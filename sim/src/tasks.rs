@@ -572,7 +572,9 @@ impl TaskInstance {
             TaskKind::WipeMarker => {
                 let n = p.erased.len().max(1);
                 let f = p.erased.iter().filter(|e| **e).count() as f64 / n as f64;
-                TaskCheck { success: f > 0.8, value: f, detail: format!("{:.0}% of the spot erased (> 80%)", f * 100.0) }
+                // Where the ink is left, so a failed wipe says which side it missed.
+                let rows: Vec<String> = p.erased.chunks(WIPE_CELLS[0]).map(|r| r.iter().map(|&e| if e { '.' } else { '#' }).collect()).collect();
+                TaskCheck { success: f > 0.8, value: f, detail: format!("{:.0}% of the spot erased (> 80%); ink left, rows along +y, cells along +x ('#': ink): {}", f * 100.0, rows.join("/")) }
             }
             TaskKind::TurnOnLight => TaskCheck {
                 success: p.light_on,
@@ -818,6 +820,22 @@ mod tests {
         assert!(!t.evaluate(&w, &t.start_progress(&w)).success, "5.7° open is not closed");
         set_joint(&mut w, "microwave_hinge", 0.0);
         assert!(t.evaluate(&w, &t.start_progress(&w)).success);
+    }
+
+    /// A wipe's check names where the ink is left: rows along +y, '#' where a cell still has it.
+    #[test]
+    fn a_wipe_check_maps_the_ink_left() {
+        let t = TaskInstance::new(TaskKind::WipeMarker, 2);
+        let w = t.build_world().unwrap();
+        let mut p = t.start_progress(&w);
+        // Everything erased but the last three columns (+x).
+        for (i, e) in p.erased.iter_mut().enumerate() {
+            *e = i % WIPE_CELLS[0] < WIPE_CELLS[0] - 3;
+        }
+        let check = t.evaluate(&w, &p);
+        assert!(!check.success && (check.value - 0.7).abs() < 1e-9, "{check:?}");
+        let rows = vec![".......###"; WIPE_CELLS[1]].join("/");
+        assert!(check.detail.ends_with(&rows), "{}", check.detail);
     }
 
     /// Distractors never land in a fixture, a door's sweep or on the pulled-out rack.
