@@ -26,7 +26,9 @@
 //! ([`crate::gripper::end_at_lift_apex`]), and the trajectory is put onto the live table
 //! ([`crate::safety::fit_to_table`]: a shift of at most `max_table_shift`; for contact motions
 //! also [`crate::safety::clamp_to_table`] per pose, and wiping strokes pressed onto it,
-//! [`crate::safety::press_onto_table`], then scrubbed across, [`crate::safety::scrub`]). IK
+//! [`crate::safety::press_onto_table`], then replaced by a raster over the rectangle the hand
+//! covered between its first and last stroke turn, [`crate::safety::stroke_span`],
+//! [`crate::safety::cover`] — or, where there is none, scrubbed across, [`crate::safety::scrub`]). IK
 //! rises `approach_height` straight up from the start, crosses to a pre-approach pose
 //! `approach_height` above the first pose in a straight line of the grip site (a joint-space
 //! move only where that line has no continuous IK solution), then
@@ -162,6 +164,15 @@ pub struct Config {
     /// tracking error; ± 1.5 cm every 2–3 cm erased less.
     pub wipe_scrub_amplitude: f64,
     pub wipe_scrub_wavelength: f64,
+    /// Wiping: the strokes are replaced by a back-and-forth raster over the rectangle the hand's
+    /// joints covered on the table ([`crate::safety::cover`]), lines this far apart, m (0: keep
+    /// the strokes, scrubbed). On the full eval's 10 wipe scenes (seed 1 recording, fits within
+    /// 1 cm of the truth in 5) the scrubbed strokes covered a 7 cm band of the 10 cm spot.
+    pub wipe_raster_pitch: f64,
+    /// A footprint longer than this (m) is not rastered: the scrubbed strokes are kept.
+    pub wipe_cover_max_m: f64,
+    /// The footprint holds the hand poses whose palm is within this of its wiping level, m.
+    pub wipe_footprint_band: f64,
     /// Height of the rise from the start and of the pre-approach pose above the first pose, m.
     pub approach_height: f64,
     /// A grasp starts this far back along the gripper's approach axis and goes straight in
@@ -229,6 +240,9 @@ impl Default for Config {
             wipe_contact_band: 0.03,
             wipe_scrub_amplitude: 0.02,
             wipe_scrub_wavelength: 0.04,
+            wipe_raster_pitch: 0.015,
+            wipe_cover_max_m: 0.30,
+            wipe_footprint_band: 0.015,
             approach_height: 0.20,
             grasp_standoff: 0.08,
             centre_grasps: true,
@@ -582,6 +596,23 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
         String::new()
     };
     let robot = models.robot();
+    // A wipe's hand joints (base frame), pose by pose with in_base, where the palm is down at its
+    // wiping level (within `wipe_footprint_band` of its 10th-percentile height over the live
+    // table; the approach and the lift-off are above it): what the raster covers.
+    let wiping_hands: Vec<Option<[nalgebra::Point3<f64>; 21]>> = if wipe && imitation.hands.len() == in_base.len() + trimmed_start + trimmed_end {
+        let hands: Vec<[nalgebra::Point3<f64>; 21]> = imitation.hands[trimmed_start..trimmed_start + in_base.len()].iter().map(|h| HandJoint::ALL.map(|j| obs.camera_to_base * h.point(j))).collect();
+        let palm = [HandJoint::Wrist, HandJoint::IndexMcp, HandJoint::MiddleMcp, HandJoint::RingMcp, HandJoint::PinkyMcp];
+        let heights: Vec<f64> = hands.iter().map(|h| palm.iter().map(|j| table.signed_distance(&h[j.index()])).sum::<f64>() / palm.len() as f64).collect();
+        let mut sorted = heights.clone();
+        sorted.sort_by(f64::total_cmp);
+        let level = sorted.get(sorted.len() / 10).copied().unwrap_or(f64::NAN);
+        // Only the strokes: from the first turn of the palm to the last (not the way in and out).
+        let palms: Vec<nalgebra::Point3<f64>> = hands.iter().map(|h| nalgebra::Point3::from(palm.iter().map(|j| h[j.index()].coords).sum::<nalgebra::Vector3<f64>>() / palm.len() as f64)).collect();
+        let span = crate::safety::stroke_span(&palms, &table, 3, 0.01);
+        hands.into_iter().zip(&heights).enumerate().map(|(i, (h, &z))| (z <= level + cfg.wipe_footprint_band && span.is_some_and(|(a, b)| (a..=b).contains(&i))).then_some(h)).collect()
+    } else {
+        Vec::new()
+    };
     let in_base = if wipe { crate::gripper::point_down(&in_base, &table.normal.into_inner(), crate::safety::CLOSED_FINGERTIP_REACH_M) } else { in_base };
     // The 2F-85 is symmetric under a half turn about its approach axis: take the equivalent
     // orientation nearer the wrist's now, so IK need not turn the wrist round.
@@ -603,11 +634,24 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
         // onto it (safety::clamp_to_table); a grasp that no bounded shift lifts off the table is
         // left for safety to refuse, as a wrong fit it is.
         let mut clamped = if interaction == Interaction::Grasp { 0 } else { crate::safety::clamp_to_table(&mut in_base, &table, target) };
+        let mut covered = None;
         if wipe {
             clamped += crate::safety::press_onto_table(&mut in_base, &table, target, cfg.wipe_contact_band);
+            let footprint: Vec<nalgebra::Point3<f64>> = in_base
+                .iter()
+                .zip(&wiping_hands)
+                .filter(|(g, _)| (crate::safety::lowest_gripper_height(g, &table) - target).abs() < 1e-3)
+                .filter_map(|(_, h)| *h)
+                .flat_map(|h| h.into_iter())
+                .collect();
+            if let Some((raster, c)) = crate::safety::cover(&in_base, &footprint, &table, target, cfg.wipe_raster_pitch, cfg.wipe_cover_max_m) {
+                in_base = raster;
+                covered = Some(c);
+            }
         }
         let dense = densify_gripper_path(&in_base, cfg.max_step_m, cfg.max_step_rad);
-        let dense = if wipe { crate::safety::scrub(&dense, &table, target, cfg.wipe_scrub_amplitude, cfg.wipe_scrub_wavelength) } else { dense };
+        let dense = if wipe && covered.is_none() { crate::safety::scrub(&dense, &table, target, cfg.wipe_scrub_amplitude, cfg.wipe_scrub_wavelength) } else { dense };
+        let covered = covered.map_or(String::new(), |c| format!("; the strokes covered by a raster of {} lines over {:.0} × {:.0} cm", c.lines, c.extent_m[0] * 100.0, c.extent_m[1] * 100.0));
         let dense_closed: Vec<f64> = dense.iter().map(|g| if g.is_closed() { 1.0 } else { 0.0 }).collect();
         // How steeply the approach axis points down (90° straight down, negative: upwards).
         let up = table.normal.into_inner();
@@ -615,7 +659,7 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
         timer.done(
             "gripper",
             format!(
-                "{interaction:?}: {} poses ({trimmed_start} at the start and {trimmed_end} at the end dropped: under the table, past a lift's top, below a push's working height or past its reach{}) → {} waypoints{}; approach {steep_min:.0}° to {steep_max:.0}° below level; lowest point {:.3} m above the table, moved {:+.3} m{}, {clamped} poses laid onto it",
+                "{interaction:?}: {} poses ({trimmed_start} at the start and {trimmed_end} at the end dropped: under the table, past a lift's top, below a push's working height or past its reach{}) → {} waypoints{}; approach {steep_min:.0}° to {steep_max:.0}° below level; lowest point {:.3} m above the table, moved {:+.3} m{}, {clamped} poses laid onto it{covered}",
                 in_base.len(),
                 if reach > 0 { format!("; the reach's {reach} replaced by a {:.2} m straight approach along the gripper's axis{adapted}", cfg.grasp_standoff) } else { adapted.clone() },
                 dense.len(),

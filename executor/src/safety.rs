@@ -373,6 +373,99 @@ pub fn scrub(poses: &[crate::gripper::GripperPose], table: &Plane, target: f64, 
     out
 }
 
+/// The back-and-forth part of a wiping path (`palm`: the hand's palm per pose): from its first
+/// to its last turn, where the motion in the table plane (over ± `window` poses) reverses, i.e.
+/// turns by more than 120° while moving at least `min_move` per window. `None` with fewer than
+/// two turns: no strokes. The hand's approach to the table and its lift-off lie outside: on the
+/// full eval's wipes the palm slid 20–30 cm along the table at its wiping height on the way in.
+pub fn stroke_span(palm: &[Point3<f64>], table: &Plane, window: usize, min_move: f64) -> Option<(usize, usize)> {
+    let n = table.normal.into_inner();
+    let w = window.max(1);
+    if palm.len() < 2 * w + 2 {
+        return None;
+    }
+    let flat = |v: Vector3<f64>| v - n * n.dot(&v);
+    // Motion over the window behind and ahead of each pose.
+    let turns: Vec<usize> = (w..palm.len() - w)
+        .filter(|&i| {
+            let (back, ahead) = (flat(palm[i] - palm[i - w]), flat(palm[i + w] - palm[i]));
+            back.norm() >= min_move && ahead.norm() >= min_move && back.dot(&ahead) < -0.5 * back.norm() * ahead.norm()
+        })
+        .collect();
+    match (turns.first(), turns.last()) {
+        // Neighbouring indices of one turn are one turn: two need some poses between them.
+        (Some(&a), Some(&b)) if b > a + w => Some((a, b)),
+        _ => None,
+    }
+}
+
+/// How [`cover`] replaced a wipe's strokes: the raster's lines and the footprint's extent.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Coverage {
+    pub lines: usize,
+    /// Extent of the footprint along its long and its short axis, m.
+    pub extent_m: [f64; 2],
+}
+
+/// Cover what the hand wiped: the on-table run of `poses` (wiping strokes after
+/// [`press_onto_table`], lowest point at `target`) replaced by a back-and-forth raster, at the
+/// run's height and first orientation, over the rectangle on the table that holds `footprint`
+/// (the demonstrated hand's joints while it was on the table; fitted by its principal axes in
+/// the table plane), lines along its long axis `pitch` apart, from the corner nearest the run's
+/// first pose. The approach before the run and the lift-off after it are kept.
+///
+/// Why: a person wipes with palm and fingers, a patch about 9 × 17 cm; the closed 2F-85 touches
+/// with two 2 cm pads. Following one point of the hand, even with [`scrub`]'s sweep, covers a
+/// band about 7 cm wide: on the full eval's wipes (fits within 1 cm of the truth) it left the
+/// 10 cm spot's far 2–5 cm with the contact at the palm's middle, and its near 3–4 cm with it
+/// at the mean of the hand's joints. `None` (the caller keeps the strokes) when fewer than 3
+/// poses lie on the table, the footprint has fewer than 3 points or is longer than `max_extent`
+/// (a hand sliding across the table is not a wipe to raster).
+pub fn cover(poses: &[crate::gripper::GripperPose], footprint: &[Point3<f64>], table: &Plane, target: f64, pitch: f64, max_extent: f64) -> Option<(Vec<crate::gripper::GripperPose>, Coverage)> {
+    let on_table = |g: &crate::gripper::GripperPose| (lowest_gripper_height(g, table) - target).abs() < 1e-3;
+    let first = poses.iter().position(on_table)?;
+    let last = poses.iter().rposition(on_table)?;
+    if poses[first..=last].iter().filter(|g| on_table(g)).count() < 3 || footprint.len() < 3 || !(pitch > 0.0) {
+        return None;
+    }
+    let n = table.normal.into_inner();
+    let flat: Vec<nalgebra::Vector3<f64>> = footprint.iter().map(|p| p.coords - n * table.signed_distance(p)).collect();
+    let centroid = flat.iter().sum::<nalgebra::Vector3<f64>>() / flat.len() as f64;
+    let cov = flat.iter().fold(nalgebra::Matrix3::zeros(), |c, p| c + (p - centroid) * (p - centroid).transpose());
+    let eig = cov.symmetric_eigen();
+    let long = eig.eigenvectors.column(eig.eigenvalues.imax()).into_owned();
+    let long = (long - n * n.dot(&long)).try_normalize(1e-9)?;
+    let short = n.cross(&long);
+    let span = |axis: &nalgebra::Vector3<f64>| flat.iter().map(|p| axis.dot(&(p - centroid))).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), d| (a.min(d), b.max(d)));
+    let (l0, l1) = span(&long);
+    let (s0, s1) = span(&short);
+    if l1 - l0 > max_extent || s1 - s0 > max_extent {
+        return None;
+    }
+    // Start at the corner nearest the run's first pose, so the approach ends where it begins.
+    let start = poses[first].pose.translation.vector - centroid;
+    let (l_from, l_to) = if long.dot(&start) <= (l0 + l1) / 2.0 { (l0, l1) } else { (l1, l0) };
+    let (s_from, s_to) = if short.dot(&start) <= (s0 + s1) / 2.0 { (s0, s1) } else { (s1, s0) };
+    let lines = (((s1 - s0) / pitch).ceil() as usize).max(1) + 1;
+    // The grip site sits where the run's first pose has it above the table.
+    let height = n * table.signed_distance(&Point3::from(poses[first].pose.translation.vector));
+    let mut raster = Vec::with_capacity(2 * lines);
+    for k in 0..lines {
+        let s = s_from + (s_to - s_from) * k as f64 / (lines - 1).max(1) as f64;
+        let (a, b) = if k % 2 == 0 { (l_from, l_to) } else { (l_to, l_from) };
+        for l in [a, b] {
+            let mut g = poses[first];
+            // The centroid lies in the table plane (projected above): add the run's height.
+            g.pose.translation.vector = centroid + long * l + short * s + height;
+            raster.push(g);
+        }
+    }
+    let mut out = poses[..first].to_vec();
+    out.extend(raster);
+    out.extend_from_slice(&poses[last + 1..]);
+    Some((out, Coverage { lines, extent_m: [l1 - l0, s1 - s0] }))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -564,6 +657,64 @@ mod tests {
             let expected = (0.2 - 0.05 * k as f64).max(0.005);
             assert!((h - expected).abs() < 1e-9, "pose {k}: {h} vs {expected}");
         }
+    }
+
+    /// A palm that slides in along x, strokes ± 5 cm along y three times, and leaves: the
+    /// strokes span from the first turn to the last.
+    #[test]
+    fn the_strokes_span_the_palms_turns_not_its_way_in_and_out() {
+        let table = Plane::horizontal(0.0);
+        let mut palm: Vec<Point3<f64>> = (0..10).map(|i| Point3::new(0.4 + 0.02 * i as f64, 0.0, 0.0)).collect();
+        let way_in = palm.len();
+        for stroke in 0..4 {
+            let (a, b) = if stroke % 2 == 0 { (-0.05, 0.05) } else { (0.05, -0.05) };
+            palm.extend((1..=10).map(|k| Point3::new(0.58, a + (b - a) * k as f64 / 10.0, 0.0)));
+        }
+        let strokes_end = palm.len();
+        palm.extend((1..=10).map(|i| Point3::new(0.58 - 0.02 * i as f64, 0.05, 0.0)));
+        let (a, b) = stroke_span(&palm, &table, 3, 0.01).expect("strokes");
+        assert!(a >= way_in && a < way_in + 12, "first turn at {a} (strokes from {way_in})");
+        assert!(b > strokes_end - 12 && b <= strokes_end + 1, "last turn at {b} (strokes end at {strokes_end})");
+        // A palm that only slides, or stands still, has no strokes.
+        let line: Vec<Point3<f64>> = (0..30).map(|i| Point3::new(0.01 * i as f64, 0.0, 0.0)).collect();
+        assert_eq!(stroke_span(&line, &table, 3, 0.01), None);
+        assert_eq!(stroke_span(&vec![Point3::origin(); 30], &table, 3, 0.01), None);
+    }
+
+    /// The strokes on the table become a raster over the footprint's rectangle: lines along its
+    /// long axis, pitch apart, at the strokes' height, from the corner nearest where they began;
+    /// the approach and the lift-off stay.
+    #[test]
+    fn covering_rasters_the_footprint_at_the_strokes_height() {
+        let table = Plane::horizontal(0.0);
+        let down = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), std::f64::consts::PI);
+        let at = |x: f64, y: f64, z: f64| crate::gripper::GripperPose { pose: Pose::from_parts(nalgebra::Translation3::new(x, y, z + CLOSED_FINGERTIP_REACH_M), down), opening: 0.0 };
+        let mut p = vec![at(0.5, -0.1, 0.1)];
+        for y in [-0.05, 0.05, -0.05, 0.05] {
+            p.push(at(0.6, y, -0.002));
+        }
+        p.push(at(0.6, 0.05, 0.1));
+        // A footprint 20 cm along y, 9 cm along x, centred at (0.62, 0).
+        let footprint: Vec<Point3<f64>> = (0..=20).flat_map(|i| (0..=9).map(move |j| Point3::new(0.575 + 0.01 * j as f64, -0.1 + 0.01 * i as f64, 0.01))).collect();
+        let (out, c) = cover(&p, &footprint, &table, -0.002, 0.015, 0.3).expect("covered");
+        assert!((c.extent_m[0] - 0.20).abs() < 1e-9 && (c.extent_m[1] - 0.09).abs() < 1e-9, "{c:?}");
+        // ceil(9 / 1.5) + 1 = 7 lines, two ends each, between the kept approach and lift-off.
+        assert_eq!(c.lines, 7);
+        assert_eq!(out.len(), 2 + 2 * 7);
+        assert_eq!((out[0], out[out.len() - 1]), (p[0], p[5]));
+        let raster = &out[1..out.len() - 1];
+        for g in raster {
+            assert!((lowest_gripper_height(g, &table) + 0.002).abs() < 1e-9, "{g:?}");
+            let t = g.pose.translation;
+            assert!((0.575 - 1e-9..=0.665 + 1e-9).contains(&t.x) && (-0.1 - 1e-9..=0.1 + 1e-9).contains(&t.y), "{t:?}");
+        }
+        // Lines run along y, from the corner nearest the first stroke pose (0.6, -0.05): low y, low x.
+        assert!((raster[0].pose.translation.y + 0.1).abs() < 1e-9 && (raster[0].pose.translation.x - 0.575).abs() < 1e-9, "{:?}", raster[0]);
+        assert!((raster[1].pose.translation.y - 0.1).abs() < 1e-9 && (raster[1].pose.translation.x - 0.575).abs() < 1e-9);
+        assert!((raster[2].pose.translation.x - 0.59).abs() < 1e-9);
+        // Too large a footprint, or too few poses on the table: the strokes stay.
+        assert!(cover(&p, &footprint, &table, -0.002, 0.015, 0.15).is_none());
+        assert!(cover(&p[..2], &footprint, &table, -0.002, 0.015, 0.3).is_none());
     }
 
     #[test]
