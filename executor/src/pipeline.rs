@@ -166,8 +166,8 @@ pub struct Config {
     pub wipe_scrub_wavelength: f64,
     /// Wiping: the strokes are replaced by a back-and-forth raster over the rectangle the hand's
     /// joints covered on the table ([`crate::safety::cover`]), lines this far apart, m (0: keep
-    /// the strokes, scrubbed). On the full eval's 10 wipe scenes (seed 1 recording, fits within
-    /// 1 cm of the truth in 5) the scrubbed strokes covered a 7 cm band of the 10 cm spot.
+    /// the strokes, scrubbed). On the full eval's wipe scenes (seed 1 recording) the scrubbed
+    /// strokes covered a 7 cm band of the 10 cm spot wherever the fit was right.
     pub wipe_raster_pitch: f64,
     /// A footprint longer than this (m) is not rastered: the scrubbed strokes are kept.
     pub wipe_cover_max_m: f64,

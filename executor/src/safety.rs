@@ -416,7 +416,7 @@ pub struct Coverage {
 ///
 /// Why: a person wipes with palm and fingers, a patch about 9 × 17 cm; the closed 2F-85 touches
 /// with two 2 cm pads. Following one point of the hand, even with [`scrub`]'s sweep, covers a
-/// band about 7 cm wide: on the full eval's wipes (fits within 1 cm of the truth) it left the
+/// band about 7 cm wide: on the full eval's wipes whose fit was right it left the
 /// 10 cm spot's far 2–5 cm with the contact at the palm's middle, and its near 3–4 cm with it
 /// at the mean of the hand's joints. `None` (the caller keeps the strokes) when fewer than 3
 /// poses lie on the table, the footprint has fewer than 3 points or is longer than `max_extent`
