@@ -5,9 +5,11 @@
 //! - [`index`]: the skill index format (content-addressed objects, root manifest, clip table) and its read-only reader.
 //! - [`geometry`]: SE(3)/Sim(3), weighted Kabsch/Umeyama, seeded RANSAC, planes, pose interpolation.
 //! - [`hand`]: the 21-joint hand skeleton (MediaPipe order) and `HandPose`.
+//! - [`files`]: files replaced whole (temporary file + rename).
 
 pub mod camera;
 pub mod recording;
 pub mod index;
 pub mod geometry;
 pub mod hand;
+pub mod files;

@@ -27,11 +27,4 @@ pub mod report;
 pub mod run;
 pub mod truth;
 
-/// Write `path` through a temporary file beside it and rename it into place, so a reader (or a
-/// run stopped mid-write) sees the old file or the new one, never half of one.
-pub(crate) fn replace_file(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
-    let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
-    std::fs::write(&tmp, bytes)?;
-    std::fs::rename(&tmp, path)
-}
+pub(crate) use rpx_core::files::replace_file;

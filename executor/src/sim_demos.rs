@@ -97,9 +97,7 @@ fn put(dir: &Path, bytes: &[u8]) -> Result<ObjectId, SimDemoError> {
         return Ok(id);
     }
     std::fs::create_dir_all(p.parent().unwrap_or(dir)).map_err(err)?;
-    let tmp = p.with_extension("tmp");
-    std::fs::write(&tmp, bytes).map_err(err)?;
-    std::fs::rename(&tmp, &p).map_err(err)?;
+    rpx_core::files::replace_file(&p, bytes).map_err(err)?;
     Ok(id)
 }
 

@@ -35,10 +35,8 @@ impl Backend for DryRun {
         if let Some(path) = &self.out {
             let err = |msg: String| BackendError::Write { path: path.clone(), msg };
             let json = serde_json::to_vec_pretty(plan).map_err(|e| err(e.to_string()))?;
-            // Temporary file + rename: a reader never sees half a plan.
-            let tmp = path.with_extension("json.tmp");
-            std::fs::write(&tmp, json).map_err(|e| err(e.to_string()))?;
-            std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))?;
+            // A reader never sees half a plan.
+            rpx_core::files::replace_file(path, &json).map_err(|e| err(e.to_string()))?;
         }
         Ok(Outcome {
             backend: self.name().into(),
