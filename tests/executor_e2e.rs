@@ -206,6 +206,18 @@ fn unknown_command_is_a_clear_error_and_nothing_moves() {
 }
 
 #[test]
+fn combining_is_refused_where_nothing_is_combined() {
+    let (dir, _) = fixture();
+    let plan_path = dir.path().join("replay.json");
+    let out = exec("cans", &["--imitate", "replay", "--combine", "mean"], "grasp the can", &plan_path);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("--combine applies to --imitate geometric only"), "{err}");
+    assert!(!err.contains("retrieve]"), "refused before any step:\n{err}");
+    assert!(!plan_path.exists(), "no plan may be written");
+}
+
+#[test]
 fn a_trajectory_through_the_table_is_rejected_by_name() {
     let (dir, _) = fixture();
     let plan_path = dir.path().join("unsafe.json");

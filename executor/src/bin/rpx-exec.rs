@@ -137,6 +137,7 @@ struct Cli {
     llm_model: String,
     /// How --imitate geometric combines the demonstrations: a wipe's strokes are out of phase
     /// between demonstrations and a mean cancels them, so auto carries the medoid one for wipes.
+    /// Refused with kat and replay, which combine nothing.
     #[arg(long, value_enum, default_value_t = CombineKind::Auto)]
     combine: CombineKind,
     /// KAT: trajectory steps the LLM writes.
@@ -303,6 +304,9 @@ fn run(cli: Cli) -> Result<()> {
         InteractionKind::Press => Interaction::Press,
         InteractionKind::Push => Interaction::Push,
     });
+    if cli.combine != CombineKind::Auto && cli.imitate != ImitateKind::Geometric {
+        bail!("--combine applies to --imitate geometric only: kat writes one trajectory and replay carries the best-retrieved clip, so there is nothing to combine; leave --combine out");
+    }
     cfg.combine = match cli.combine {
         CombineKind::Auto => None,
         CombineKind::Mean => Some(geometric::Combination::WeightedMean),
