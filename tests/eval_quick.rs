@@ -54,10 +54,10 @@ fn tiny_run_writes_finite_metrics_and_floors_can_fail() {
     assert!(finite(&r, "/metrics/stabilisation/rpe_deg/rms") >= 0.0);
     let hand = finite(&r, "/metrics/hands/error_cm/mean");
     assert!(hand > 0.0 && hand < 100.0, "hand error {hand} cm");
-    // Trajectories start at the hand's first measurement: nothing is carried in before it.
+    // hand3d's default lead_in ("extrapolate") gives every clip frame joints.
     let hands = &r["metrics"]["hands"];
-    assert!(hands["lead_in_error_cm"].is_null(), "{}", hands["lead_in_error_cm"]);
-    assert!(hands["unjointed_frames"].as_u64() < hands["clip_frames"].as_u64(), "{} of {}", hands["unjointed_frames"], hands["clip_frames"]);
+    assert_eq!(hands["unjointed_frames"].as_u64(), Some(0), "{hands}");
+    assert!(hands["clip_frames"].as_u64().is_some_and(|n| n > 0), "{}", hands["clip_frames"]);
     let acc = finite(&r, "/metrics/captions/accuracy");
     assert!((0.0..=1.0).contains(&acc));
     finite(&r, "/metrics/retrieval/mean_recall");

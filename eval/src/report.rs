@@ -141,7 +141,9 @@ fn stage_markdown(s: &mut String, m: &crate::evaluate::StageMetrics) {
     let _ = writeln!(s, "| in each frame's own camera (estimated camera motion undone) | {} |\n", stats_cells(&h.own_frame_error_cm));
     let _ = writeln!(s, "The last row leaves stabilisation out: the gap between it and the first row is the part of the hand error that comes from the camera trajectory.\n");
     if let (Some(all), Some(none)) = (h.clip_frames, h.unjointed_frames) {
-        let _ = writeln!(s, "A trajectory starts at its clip's first measured hand (hand3d `lead_in = \"drop\"`): {none} of the {all} clip frames come before that, the hand entering the view unmeasured; they carry no joints and are not scored.\n");
+        if none > 0 {
+            let _ = writeln!(s, "The trajectories start at their clip's first measured hand (hand3d `lead_in = \"drop\"`): {none} of the {all} clip frames come before that, the hand entering the view unmeasured; they carry no joints and are not scored.\n");
+        }
     }
     let _ = writeln!(s, "| clip | task | hand | frames | measured | mean (cm) | median (cm) | max (cm) | own-camera mean (cm) |\n|---|---|---|---|---|---|---|---|---|");
     for c in &h.clips {

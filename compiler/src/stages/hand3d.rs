@@ -1,6 +1,6 @@
-//! `hand3d` (per clip): the trajectory M of R+X — the manipulating hand's 21 joints in the clip's
-//! frames from its first measurement on, metric, in the clip's first camera frame
-//! ([`HandTrajectoryDoc`]).
+//! `hand3d` (per clip): the trajectory M of R+X — the manipulating hand's 21 joints in every clip
+//! frame (from its first measurement on with `lead_in = "drop"`), metric, in the clip's first
+//! camera frame ([`HandTrajectoryDoc`]).
 //!
 //! Per frame, in that frame's camera:
 //! - device hand tracking (`hands` with `source = "device"`): its metric joints, moved along the
@@ -16,16 +16,19 @@
 //!
 //! Then every frame is moved into the first camera frame with the `stabilise` poses. The hand
 //! followed is the one seen in most clip frames (the right hand on a tie). Frames without it, or
-//! without a usable fit, are interpolated linearly in time between measured frames (after the
-//! last, the last frame's hand carried on rigidly at its fitted velocity) and marked
-//! `measured = false`.
+//! without a usable fit, are interpolated linearly in time between measured frames (at the ends,
+//! the end frame's hand carried on rigidly at its fitted velocity) and marked `measured = false`.
 //!
-//! The trajectory starts at the first measured frame (`lead_in = "drop"`), not at the clip's
-//! first frame: a clip is extended back to where its hand enters the view ([`super::clips`]),
-//! and in those frames nothing has measured the hand. Carried back from its first report at its
-//! fitted velocity, it was 13.9 cm off the truth on average (full eval, seed 1, 244 frames; up to
-//! 52 cm on box openings, whose hands come in on a curve), against 1.3 cm where measured. The
-//! joints stay in the clip's first camera frame, where the first frame's descriptors are.
+//! A clip is extended back to where its hand enters the view ([`super::clips`]), and in those
+//! frames nothing has measured the hand. `lead_in` says what the trajectory holds there:
+//! - `"extrapolate"` (default): the first measured hand carried back at its fitted velocity.
+//!   On the full eval (seed 1, 244 such frames) it is 13.9 cm off the truth on average, up to
+//!   52 cm on box openings, whose hands come in on a curve; the whole hand error is 2.01 cm.
+//! - `"drop"`: the trajectory starts at the first measured frame, still in the clip's first
+//!   camera frame (where the first frame's descriptors are); hand error 1.47 cm. But the
+//!   executor's approach follows those frames: geometric Table 1 on the same index opened the
+//!   box in 5 of 10 scenes instead of 7 (the ground-truth oracle index, whose lead-in is true,
+//!   in 0 instead of 7); can, beer, phone, rack, wipe and light were the same either way.
 //!
 //! ```
 //! use rpx_compiler::stages::hand3d::window_median_depth;
@@ -58,8 +61,8 @@ static PARAMS: &[ParamSpec] = &[
     ParamSpec { name: "surface_offset_m", kind: ParamKind::Float, default: "0.01", doc: "how far joints lie behind the hand's visible surface (about a finger's half-thickness)" },
     ParamSpec { name: "device_depth_dev_m", kind: ParamKind::Float, default: "0.04", doc: "joints whose surface depth disagrees with the device by more than this (background, an occluder) are not used for device_depth" },
     ParamSpec { name: "device_depth_window", kind: ParamKind::Int, default: "7", doc: "device_depth: the depth error applied to a frame is the median of those within this many frames of it" },
-    ParamSpec { name: "extrapolate_fit_s", kind: ParamKind::Float, default: "0.3", doc: "clip frames after the last (with lead_in = \"extrapolate\", before the first) measured frame carry the hand on at the velocity fitted to the measured frames within this long of it (0: hold the first/last joints)" },
-    ParamSpec { name: "lead_in", kind: ParamKind::Str, default: "\"drop\"", doc: "clip frames before the hand's first measurement (it is entering the view, not reported yet): drop: the trajectory starts at the first measured frame, still in the clip's first camera frame | extrapolate: the first measured hand carried back at its fitted velocity" },
+    ParamSpec { name: "extrapolate_fit_s", kind: ParamKind::Float, default: "0.3", doc: "clip frames after the last (with lead_in = \"extrapolate\", also before the first) measured frame carry the hand on at the velocity fitted to the measured frames within this long of it (0: hold the first/last joints)" },
+    ParamSpec { name: "lead_in", kind: ParamKind::Str, default: "\"extrapolate\"", doc: "clip frames before the hand's first measurement (it is entering the view, not reported yet): extrapolate: the first measured hand carried back at its fitted velocity (the executor's approach follows it) | drop: the trajectory starts at the first measured frame, still in the clip's first camera frame" },
 ];
 
 /// Median of the valid depths (within [lo, hi]) in the (2r+1)² window around (u, v).
@@ -342,11 +345,11 @@ impl Stage for Hand3d {
         //    (`extrapolate_fit_s`), not held.
         // 4: extrapolated rigidly (the end frame's hand at its centroid's velocity); device
         //    joints corrected in depth against the depth image (`device_depth`).
-        // 5: the trajectory starts at the first measured frame (`lead_in = "drop"`).
+        // 5: `lead_in` (with "drop" the trajectory starts at the first measured frame).
         5
     }
     fn doc(&self) -> &'static str {
-        "metric 3D hand joints of the clip's frames from the hand's first measurement on, in the clip's first camera frame"
+        "metric 3D hand joints of the clip's frames (from the hand's first measurement on with lead_in = \"drop\") in the clip's first camera frame"
     }
     fn params(&self) -> &'static [ParamSpec] {
         PARAMS
