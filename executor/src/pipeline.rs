@@ -602,12 +602,12 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
     let wiping_hands: Vec<Option<[nalgebra::Point3<f64>; 21]>> = if wipe && imitation.hands.len() == in_base.len() + trimmed_start + trimmed_end {
         let hands: Vec<[nalgebra::Point3<f64>; 21]> = imitation.hands[trimmed_start..trimmed_start + in_base.len()].iter().map(|h| HandJoint::ALL.map(|j| obs.camera_to_base * h.point(j))).collect();
         let palm = [HandJoint::Wrist, HandJoint::IndexMcp, HandJoint::MiddleMcp, HandJoint::RingMcp, HandJoint::PinkyMcp];
-        let heights: Vec<f64> = hands.iter().map(|h| palm.iter().map(|j| table.signed_distance(&h[j.index()])).sum::<f64>() / palm.len() as f64).collect();
+        let palms: Vec<nalgebra::Point3<f64>> = hands.iter().map(|h| nalgebra::Point3::from(palm.iter().map(|j| h[j.index()].coords).sum::<nalgebra::Vector3<f64>>() / palm.len() as f64)).collect();
+        let heights: Vec<f64> = palms.iter().map(|p| table.signed_distance(p)).collect();
         let mut sorted = heights.clone();
         sorted.sort_by(f64::total_cmp);
         let level = sorted.get(sorted.len() / 10).copied().unwrap_or(f64::NAN);
         // Only the strokes: from the first turn of the palm to the last (not the way in and out).
-        let palms: Vec<nalgebra::Point3<f64>> = hands.iter().map(|h| nalgebra::Point3::from(palm.iter().map(|j| h[j.index()].coords).sum::<nalgebra::Vector3<f64>>() / palm.len() as f64)).collect();
         let span = crate::safety::stroke_span(&palms, &table, 3, 0.01);
         hands.into_iter().zip(&heights).enumerate().map(|(i, (h, &z))| (z <= level + cfg.wipe_footprint_band && span.is_some_and(|(a, b)| (a..=b).contains(&i))).then_some(h)).collect()
     } else {
@@ -640,7 +640,7 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
             let footprint: Vec<nalgebra::Point3<f64>> = in_base
                 .iter()
                 .zip(&wiping_hands)
-                .filter(|(g, _)| (crate::safety::lowest_gripper_height(g, &table) - target).abs() < 1e-3)
+                .filter(|(g, _)| crate::safety::lies_at(g, &table, target))
                 .filter_map(|(_, h)| *h)
                 .flat_map(|h| h.into_iter())
                 .collect();

@@ -316,6 +316,27 @@ fn lay_onto(poses: &mut [crate::gripper::GripperPose], table: &Plane, target: f6
     moved
 }
 
+/// Whether pose `g`'s lowest gripper point lies at `target` above the table (within 1 mm): on
+/// it, after [`press_onto_table`] / [`clamp_to_table`].
+pub fn lies_at(g: &crate::gripper::GripperPose, table: &Plane, target: f64) -> bool {
+    (lowest_gripper_height(g, table) - target).abs() < 1e-3
+}
+
+/// The centroid of `points` projected onto the table and their principal axis in its plane
+/// (unit; `None` for fewer than 2 points or no spread).
+fn principal_axis_on(points: &[Vector3<f64>], table: &Plane) -> Option<(Vector3<f64>, Vector3<f64>)> {
+    if points.len() < 2 {
+        return None;
+    }
+    let n = table.normal.into_inner();
+    let flat: Vec<Vector3<f64>> = points.iter().map(|p| p - n * table.signed_distance(&Point3::from(*p))).collect();
+    let centroid = flat.iter().sum::<Vector3<f64>>() / flat.len() as f64;
+    let cov = flat.iter().fold(nalgebra::Matrix3::zeros(), |c, p| c + (p - centroid) * (p - centroid).transpose());
+    let eig = cov.symmetric_eigen();
+    let axis = eig.eigenvectors.column(eig.eigenvalues.imax()).into_owned();
+    Some((centroid, (axis - n * n.dot(&axis)).try_normalize(1e-9)?))
+}
+
 /// Lay each pose whose lowest gripper point is less than `band` above `target` onto `target`
 /// (along the table normal), and return how many moved. For wiping: the person's hand was on
 /// the table through every stroke, but the recovered trajectory wobbles by the stabilisation
@@ -333,20 +354,14 @@ pub fn press_onto_table(poses: &mut [crate::gripper::GripperPose], table: &Plane
 /// fingers some 15 cm long across each stroke; the closed 2F-85's fingertip pads are 2 cm wide,
 /// so following the palm's path alone leaves stripes of the spot untouched.
 pub fn scrub(poses: &[crate::gripper::GripperPose], table: &Plane, target: f64, amplitude: f64, wavelength: f64) -> Vec<crate::gripper::GripperPose> {
-    let on_table = |g: &crate::gripper::GripperPose| (lowest_gripper_height(g, table) - target).abs() < 1e-3;
+    let on_table = |g: &crate::gripper::GripperPose| lies_at(g, table, target);
     let contacts: Vec<nalgebra::Vector3<f64>> = poses.iter().filter(|g| on_table(g)).map(|g| g.pose.translation.vector).collect();
     if contacts.len() < 3 || amplitude <= 0.0 || wavelength <= 0.0 {
         return poses.to_vec();
     }
     let n = table.normal.into_inner();
-    let centroid = contacts.iter().sum::<nalgebra::Vector3<f64>>() / contacts.len() as f64;
-    let cov = contacts.iter().fold(nalgebra::Matrix3::zeros(), |c, p| {
-        let d = (p - centroid) - n * n.dot(&(p - centroid));
-        c + d * d.transpose()
-    });
-    let eig = cov.symmetric_eigen();
-    let main = eig.eigenvectors.column(eig.eigenvalues.imax()).into_owned();
-    let Some(across) = n.cross(&main).try_normalize(1e-9) else { return poses.to_vec() };
+    let Some((_, main)) = principal_axis_on(&contacts, table) else { return poses.to_vec() };
+    let across = n.cross(&main);
     let step = wavelength / 8.0;
     let mut out = Vec::with_capacity(poses.len() * 2);
     let mut s = 0.0;
@@ -422,19 +437,15 @@ pub struct Coverage {
 /// poses lie on the table, the footprint has fewer than 3 points or is longer than `max_extent`
 /// (a hand sliding across the table is not a wipe to raster).
 pub fn cover(poses: &[crate::gripper::GripperPose], footprint: &[Point3<f64>], table: &Plane, target: f64, pitch: f64, max_extent: f64) -> Option<(Vec<crate::gripper::GripperPose>, Coverage)> {
-    let on_table = |g: &crate::gripper::GripperPose| (lowest_gripper_height(g, table) - target).abs() < 1e-3;
+    let on_table = |g: &crate::gripper::GripperPose| lies_at(g, table, target);
     let first = poses.iter().position(on_table)?;
     let last = poses.iter().rposition(on_table)?;
     if poses[first..=last].iter().filter(|g| on_table(g)).count() < 3 || footprint.len() < 3 || !(pitch > 0.0) {
         return None;
     }
     let n = table.normal.into_inner();
-    let flat: Vec<nalgebra::Vector3<f64>> = footprint.iter().map(|p| p.coords - n * table.signed_distance(p)).collect();
-    let centroid = flat.iter().sum::<nalgebra::Vector3<f64>>() / flat.len() as f64;
-    let cov = flat.iter().fold(nalgebra::Matrix3::zeros(), |c, p| c + (p - centroid) * (p - centroid).transpose());
-    let eig = cov.symmetric_eigen();
-    let long = eig.eigenvectors.column(eig.eigenvalues.imax()).into_owned();
-    let long = (long - n * n.dot(&long)).try_normalize(1e-9)?;
+    let flat: Vec<Vector3<f64>> = footprint.iter().map(|p| p.coords - n * table.signed_distance(p)).collect();
+    let (centroid, long) = principal_axis_on(&flat, table)?;
     let short = n.cross(&long);
     let span = |axis: &nalgebra::Vector3<f64>| flat.iter().map(|p| axis.dot(&(p - centroid))).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), d| (a.min(d), b.max(d)));
     let (l0, l1) = span(&long);
