@@ -392,7 +392,8 @@ pub fn scrub(poses: &[crate::gripper::GripperPose], table: &Plane, target: f64, 
 /// to its last turn, where the motion in the table plane (over ± `window` poses) reverses, i.e.
 /// turns by more than 120° while moving at least `min_move` per window. `None` with fewer than
 /// two turns: no strokes. The hand's approach to the table and its lift-off lie outside: on the
-/// full eval's wipes the palm slid 20–30 cm along the table at its wiping height on the way in.
+/// full eval's wipes, with those poses kept, the footprint [`cover`] rasters was 38–42 cm long
+/// instead of 22 cm: the palm slides along the table at its wiping height on the way in.
 pub fn stroke_span(palm: &[Point3<f64>], table: &Plane, window: usize, min_move: f64) -> Option<(usize, usize)> {
     let n = table.normal.into_inner();
     let w = window.max(1);
