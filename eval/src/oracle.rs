@@ -142,6 +142,11 @@ fn true_joints(first: &FrameTruth, frames: &[&FrameTruth]) -> Option<(Vec<[[f32;
     Some((joints, filled))
 }
 
+/// The truth of `clip`'s first frame, whose camera frame its hand trajectory M is expressed in.
+fn clip_first_frame<'t>(truth: &'t Truth, clip: &rpx_core::index::manifest::ClipRecord) -> Result<&'t FrameTruth, String> {
+    truth.frame_at(clip.start_ns).ok_or_else(|| format!("the clip's first frame ({} ns) is no frame of the ground truth (another recording?)", clip.start_ns))
+}
+
 /// Write the oracle copy of dataset `dataset` of the index at `src` into `dst`, using `truth`
 /// (the ground truth of the recording the index was built from).
 pub fn write_oracle_index(src: &Path, dst: &Path, dataset: &str, truth: &Truth) -> Result<OracleSummary, OracleError> {
@@ -156,7 +161,9 @@ pub fn write_oracle_index(src: &Path, dst: &Path, dataset: &str, truth: &Truth) 
         if let Some(old) = clip.trajectory {
             let doc = HandTrajectoryDoc::from_bytes(&index.object(&old)?, &old.to_string())?;
             let frames: Vec<&FrameTruth> = doc.timestamps_ns.iter().map(|t| truth.frame_at(*t).ok_or_else(|| cerr(format!("hand trajectory timestamp {t} ns is no frame of the ground truth (another recording?)")))).collect::<Result<_, _>>()?;
-            let Some(first) = frames.first() else { continue };
+            // M is in the clip's first camera frame, which the trajectory need not start at
+            // (hand3d's lead_in = "drop").
+            let first = clip_first_frame(truth, clip).map_err(cerr)?;
             let Some((joints, filled)) = true_joints(first, &frames) else { continue };
             let n = joints.len();
             let new = HandTrajectoryDoc { joints, measured: vec![true; n], residual_m: vec![0.0; n], ..doc };
@@ -240,7 +247,8 @@ pub fn write_aligned_index(src: &Path, dst: &Path, dataset: &str, truth: &Truth,
         let Some(traj) = clip.trajectory.filter(|_| same_task) else { continue };
         let doc = HandTrajectoryDoc::from_bytes(&index.object(&traj)?, &traj.to_string())?;
         let frames: Vec<&FrameTruth> = doc.timestamps_ns.iter().map(|t| truth.frame_at(*t).ok_or_else(|| cerr(format!("timestamp {t} ns is no frame of the ground truth")))).collect::<Result<_, _>>()?;
-        let (Some(first), Some(object)) = (frames.first(), frames.iter().find_map(|f| f.object)) else { continue };
+        let first = clip_first_frame(truth, clip).map_err(cerr)?;
+        let Some(object) = frames.iter().find_map(|f| f.object) else { continue };
         let to_live = live.from_demo(&first.camera, &object);
         let joints = doc.joints.iter().map(|j| j.map(|p| {
             let q = to_live * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
@@ -280,6 +288,12 @@ mod tests {
     /// A one-clip index (recording "rec.mcap", dataset "d") whose hand trajectory is the truth
     /// plus 3 cm, and whose camera trajectory is the identity; and the matching truth.
     fn fixture(dir: &Path) -> (Truth, ObjectId) {
+        fixture_from(dir, 0)
+    }
+
+    /// [`fixture`] with the hand trajectory starting at frame `from` (hand3d's lead_in = "drop"
+    /// where the hand was measured first there); the clip still starts at frame 0.
+    fn fixture_from(dir: &Path, from: usize) -> (Truth, ObjectId) {
         let frames: Vec<FrameTruth> = (0..4)
             .map(|i| {
                 let cam = Isometry3::from_parts(Translation3::new(0.02 * i as f64, 0.0, 1.0), UnitQuaternion::from_euler_angles(0.0, 0.05 * i as f64, 0.0));
@@ -290,7 +304,7 @@ mod tests {
         let ts: Vec<u64> = frames.iter().map(|f| f.timestamp_ns).collect();
         let truth = Truth::from_parts(frames, vec![]);
         let clip_id = put_object(dir, b"clip").unwrap();
-        let est = HandTrajectoryDoc { format: 1, clip: clip_id, handedness: "right".into(), frames: vec![0, 1, 2, 3], timestamps_ns: ts.clone(), joints: vec![[[0.03, 0.0, 0.6]; 21]; 4], measured: vec![true, true, false, true], residual_m: vec![0.004; 4] };
+        let est = HandTrajectoryDoc { format: 1, clip: clip_id, handedness: "right".into(), frames: (from as u64..4).collect(), timestamps_ns: ts[from..].to_vec(), joints: vec![[[0.03, 0.0, 0.6]; 21]; 4 - from], measured: [true, true, false, true][from..].to_vec(), residual_m: vec![0.004; 4 - from] };
         let traj = put_object(dir, &est.to_bytes()).unwrap();
         let cam = CameraTrajectoryDoc { format: 1, clip: clip_id, frames: vec![0, 1, 2, 3], timestamps_ns: ts, rotation_wxyz: vec![[1.0, 0.0, 0.0, 0.0]; 4], translation_m: vec![[0.0; 3]; 4], tracked: vec![100; 4], inliers: vec![90; 4] };
         let cam = put_object(dir, &cam.to_bytes()).unwrap();
@@ -373,6 +387,23 @@ mod tests {
         assert_eq!(before.clips()[0].trajectory, Some(old_traj));
         // Writing over an existing directory is refused.
         assert!(matches!(write_oracle_index(&src, &dst, "d", &truth), Err(OracleError::Exists { .. })));
+    }
+
+    #[test]
+    fn an_oracle_trajectory_that_starts_late_is_still_in_the_clips_first_camera() {
+        let tmp = tempfile::tempdir().unwrap();
+        let (src, dst) = (tmp.path().join("index"), tmp.path().join("oracle"));
+        let (truth, _) = fixture_from(&src, 1);
+        write_oracle_index(&src, &dst, "d", &truth).unwrap();
+        let oracle = Index::open(&dst, Some("d")).unwrap();
+        let doc = oracle.trajectory(&oracle.clips()[0]).unwrap().unwrap();
+        assert_eq!(doc.frames, vec![1, 2, 3]);
+        // Frame 3's hand in frame 0's camera (not frame 1's: the camera moved 2 cm between them).
+        let want = hand_in_first(&truth.frames[0], &truth.frames[3]).unwrap();
+        let wrong = hand_in_first(&truth.frames[1], &truth.frames[3]).unwrap();
+        let p = doc.joints[2][0];
+        let p = Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+        assert!((p - want[0]).norm() < 1e-5 && (p - wrong[0]).norm() > 0.01, "{p:?}");
     }
 
     #[test]
