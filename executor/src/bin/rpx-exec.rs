@@ -140,6 +140,11 @@ struct Cli {
     /// Refused with kat and replay, which combine nothing.
     #[arg(long, value_enum, default_value_t = CombineKind::Auto)]
     combine: CombineKind,
+    /// --combine mean: how far (fraction of the trajectory's length) each demonstration may be
+    /// time-warped onto the most confident one before they are averaged; 0 averages them in
+    /// normalised time (their clips start at different points of the motion).
+    #[arg(long, default_value_t = geometric::GeometricParams::default().warp_band)]
+    warp_band: f64,
     /// KAT: trajectory steps the LLM writes.
     #[arg(long, default_value_t = 10)]
     kat_steps: usize,
@@ -312,6 +317,10 @@ fn run(cli: Cli) -> Result<()> {
         CombineKind::Mean => Some(geometric::Combination::WeightedMean),
         CombineKind::Medoid => Some(geometric::Combination::Medoid),
     };
+    if !(0.0..=1.0).contains(&cli.warp_band) {
+        bail!("--warp-band {}: expected a fraction of the trajectory's length from 0 to 1", cli.warp_band);
+    }
+    cfg.geometric.warp_band = cli.warp_band;
     cfg.table_height = cli.table_height;
     cfg.table_margin = cli.table_margin;
     cfg.gripper.wrap_grasps = cli.wrap_grasps;

@@ -25,7 +25,9 @@
 //! hand through the table as the clip goes on) is carried as badly.
 //!
 //! Then all carried trajectories are **resampled** to a common length (the median) in normalised
-//! time, demonstrations with a residual above `max_rms` or further than `max_disagreement` from
+//! time and **time-warped** onto the most confident one (dynamic time warping within
+//! `warp_band`: each clip starts where its hand was first seen, at its own point of the motion),
+//! demonstrations with a residual above `max_rms` or further than `max_disagreement` from
 //! the per-frame median of the others are **rejected** (of two that disagree, the better fit is
 //! kept), and the rest are **averaged**, weighted by support / (rms² + σ²) (support: the total
 //! weight of the fit's inlier keypoints).
@@ -101,6 +103,12 @@ pub struct GeometricParams {
     /// How the carried demonstrations become one trajectory (`rpx-exec`'s pipeline overrides it
     /// per command: `pipeline::Config::combine`, or the medoid for a wipe).
     pub combination: Combination,
+    /// [`Combination::WeightedMean`] time-warps each demonstration onto the most confident one
+    /// before judging and averaging them ([`warp_onto`]), with the warp kept within ± this
+    /// fraction of the common length (0: normalised time alone). A clip starts where the hand
+    /// was first seen, at a different point of the motion in each: in normalised time the
+    /// average blurs the grasp across phases.
+    pub warp_band: f64,
 }
 
 impl Default for GeometricParams {
@@ -119,6 +127,7 @@ impl Default for GeometricParams {
             yaw_min_gain: 1.0,
             min_table_inliers: 2,
             combination: Combination::WeightedMean,
+            warp_band: 0.3,
         }
     }
 }
@@ -206,10 +215,19 @@ fn combine(demos: &[Demonstration], live: &LivePoints, params: &GeometricParams,
     let mut lengths: Vec<usize> = accepted.iter().map(|&c| demos[c].hands.len()).collect();
     lengths.sort_unstable();
     let len = lengths[lengths.len() / 2].max(2);
-    let resampled: Vec<Option<Vec<HandPose>>> = carried.iter().map(|h| h.as_ref().map(|h| resample(h, len))).collect();
+    let normalised: Vec<Option<Vec<HandPose>>> = carried.iter().map(|h| h.as_ref().map(|h| resample(h, len))).collect();
+    let band = (params.warp_band * len as f64).round() as usize;
+    let confidences: Vec<f64> = fits.iter().map(|f| confidence(f, params)).collect();
+    // Each demonstration in the timing of the most confident kept one (warp_onto).
+    let align = |keep: &[usize]| -> Vec<Option<Vec<HandPose>>> {
+        let reference = keep.iter().copied().max_by(|&a, &b| confidences[a].total_cmp(&confidences[b]));
+        let Some(reference) = reference.and_then(|r| normalised[r].as_ref()).filter(|_| band > 0) else { return normalised.clone() };
+        normalised.iter().map(|r| r.as_ref().map(|r| warp_onto(r, reference, band))).collect()
+    };
 
     // Outliers against the per-frame median of the accepted demonstrations.
     let mut keep = accepted.clone();
+    let mut resampled = align(&keep);
     loop {
         let median = median_track(&keep.iter().filter_map(|&c| resampled[c].as_ref()).collect::<Vec<_>>());
         for &c in &keep {
@@ -230,6 +248,7 @@ fn combine(demos: &[Demonstration], live: &LivePoints, params: &GeometricParams,
         };
         fits[drop].rejected = Some(format!("trajectory {:.3} m from the other demonstrations' median (limit {:.3} m)", fits[drop].disagreement_m, params.max_disagreement));
         keep.retain(|&c| c != drop);
+        resampled = align(&keep);
     }
 
     for &c in &keep {
@@ -566,6 +585,64 @@ fn resample(h: &[HandPose], len: usize) -> Vec<HandPose> {
         .collect()
 }
 
+/// `track` time-warped onto `reference` (both `len` poses): dynamic time warping over the
+/// agreement joints' mean distance, the alignment kept within ± `band` frames of the diagonal;
+/// per reference frame, the mean of the track's poses the cheapest monotone alignment pairs
+/// with it. Written here: DTW is a few lines, and no well-kept crate does it over 3-D tracks.
+fn warp_onto(track: &[HandPose], reference: &[HandPose], band: usize) -> Vec<HandPose> {
+    let (n, m) = (track.len(), reference.len());
+    if n == 0 || m == 0 {
+        return track.to_vec();
+    }
+    let dist = |i: usize, j: usize| AGREEMENT_JOINTS.iter().map(|&k| (track[i].point(k) - reference[j].point(k)).norm()).sum::<f64>();
+    let within = |i: usize, j: usize| i.abs_diff(j * (n - 1) / (m - 1).max(1)) <= band;
+    // cost[i][j]: the cheapest alignment of track[..=i] with reference[..=j] ending in (i, j).
+    let mut cost = vec![vec![f64::INFINITY; m]; n];
+    for i in 0..n {
+        for j in 0..m {
+            if !within(i, j) {
+                continue;
+            }
+            let before = match (i, j) {
+                (0, 0) => 0.0,
+                (0, _) => cost[0][j - 1],
+                (_, 0) => cost[i - 1][0],
+                _ => cost[i - 1][j - 1].min(cost[i - 1][j]).min(cost[i][j - 1]),
+            };
+            cost[i][j] = before + dist(i, j);
+        }
+    }
+    if !cost[n - 1][m - 1].is_finite() {
+        return track.to_vec();
+    }
+    // Back from the end: the track's poses paired with each reference frame.
+    let mut paired: Vec<Vec<usize>> = vec![Vec::new(); m];
+    let (mut i, mut j) = (n - 1, m - 1);
+    loop {
+        paired[j].push(i);
+        if i == 0 && j == 0 {
+            break;
+        }
+        let steps = [(i.wrapping_sub(1), j.wrapping_sub(1)), (i.wrapping_sub(1), j), (i, j.wrapping_sub(1))];
+        let (bi, bj) = steps.into_iter().filter(|&(a, b)| a < n && b < m).min_by(|&(a, b), &(c, d)| cost[a][b].total_cmp(&cost[c][d])).unwrap_or((0, 0));
+        (i, j) = (bi, bj);
+    }
+    paired
+        .iter()
+        .map(|ids| {
+            let mut out = track[ids[0]].clone();
+            let k = ids.len() as f64;
+            for jn in 0..NUM_JOINTS {
+                for c in 0..3 {
+                    out.joints[jn][c] = (ids.iter().map(|&i| track[i].joints[jn][c] as f64).sum::<f64>() / k) as f32;
+                }
+                out.confidence[jn] = (ids.iter().map(|&i| track[i].confidence[jn] as f64).sum::<f64>() / k) as f32;
+            }
+            out
+        })
+        .collect()
+}
+
 /// Per-frame, per-coordinate median of the agreement joints.
 fn median_track(tracks: &[&Vec<HandPose>]) -> Vec<[Point3<f64>; 3]> {
     let len = tracks.first().map(|t| t.len()).unwrap_or(0);
@@ -692,6 +769,29 @@ mod tests {
     }
 
     #[test]
+    fn a_demonstration_that_starts_late_is_warped_into_step_before_averaging() {
+        let live: Vec<Point3<f64>> = (0..10).map(|k| Point3::new(0.05 * (k % 4) as f64, 0.07 * (k / 4) as f64, 1.0 + 0.03 * (k % 3) as f64)).collect();
+        // A reach down to a grasp at live[1] (frame 30) and a lift; d1's clip starts 20 frames
+        // into the reach (its hand first seen there), d0's at the start.
+        let grasp = live[1];
+        let path = |t: usize| grasp + Vector3::new(0.0, 0.0, 0.2 * (t as f64 - 30.0).abs() / 30.0);
+        let motion: Vec<HandPose> = (0..60).map(|t| hand_at(path(t), 0.0)).collect();
+        let demos = [
+            demo_from(&live, &motion, &pose_from_axis_angle(Vector3::new(0.0, -0.2, 0.3), Vector3::new(0.1, 0.0, 0.0)), "d0"),
+            demo_from(&live, &motion[20..], &pose_from_axis_angle(Vector3::new(0.1, -0.2, 0.3), Vector3::new(0.1, 0.0, -0.05)), "d1"),
+        ];
+        let lp = LivePoints { points: live.iter().map(|p| Some(*p)).collect(), weights: vec![1.0; 10] };
+        let lowest = |hands: &[HandPose]| hands.iter().map(|h| h.point(HandJoint::Wrist).z).fold(f64::INFINITY, f64::min) - motion[30].point(HandJoint::Wrist).z;
+        let plain = imitate(&demos, &lp, &GeometricParams { relevance_sigma: 10.0, warp_band: 0.0, ..Default::default() }).unwrap();
+        let warped = imitate(&demos, &lp, &GeometricParams { relevance_sigma: 10.0, ..Default::default() }).unwrap();
+        assert_eq!(plain.fits.iter().filter(|f| f.weight > 0.0).count(), 2);
+        // In normalised time the mean never comes down to the grasp: when one demonstration is
+        // at it, the other is already lifting.
+        assert!(lowest(&plain.hands) > 0.02, "plain mean {:.4} m above the grasp", lowest(&plain.hands));
+        assert!(lowest(&warped.hands) < 0.005, "warped mean {:.4} m above the grasp", lowest(&warped.hands));
+    }
+
+    #[test]
     fn out_of_phase_strokes_are_carried_by_the_medoid_not_averaged_away() {
         let live: Vec<Point3<f64>> = (0..10).map(|k| Point3::new(0.05 * (k % 4) as f64, 0.07 * (k / 4) as f64, 1.0 + 0.03 * (k % 3) as f64)).collect();
         // Wipes stroking ±8 cm along x around live[1], each starting at its own phase; d3 wipes
@@ -708,9 +808,14 @@ mod tests {
             let xs: Vec<f64> = hands.iter().map(|h| h.point(HandJoint::Wrist).x).collect();
             xs.iter().copied().fold(f64::MIN, f64::max) - xs.iter().copied().fold(f64::MAX, f64::min)
         };
-        let mean = imitate(&demos[..3], &lp, &GeometricParams { relevance_sigma: 10.0, ..Default::default() }).unwrap();
-        // Three strokes a third of a cycle apart sum to nothing: the mean hardly moves.
+        let mean = imitate(&demos[..3], &lp, &GeometricParams { relevance_sigma: 10.0, warp_band: 0.0, ..Default::default() }).unwrap();
+        // Three strokes a third of a cycle apart sum to nothing in normalised time: the mean
+        // hardly moves.
         assert!(x_span(&mean.hands) < 0.02, "mean span {}", x_span(&mean.hands));
+        let warped = imitate(&demos[..3], &lp, &GeometricParams { relevance_sigma: 10.0, ..Default::default() }).unwrap();
+        // Time-warped onto the most confident one first (GeometricParams::warp_band), they
+        // stroke together.
+        assert!(x_span(&warped.hands) > 0.14, "warped mean span {}", x_span(&warped.hands));
         let out = imitate(&demos, &lp, &GeometricParams { relevance_sigma: 10.0, combination: Combination::Medoid, ..Default::default() }).unwrap();
         assert!((x_span(&out.hands) - 0.16).abs() < 0.01, "medoid span {}", x_span(&out.hands));
         let chosen: Vec<usize> = (0..4).filter(|&c| out.fits[c].weight > 0.0).collect();
