@@ -54,10 +54,11 @@ fn tiny_run_writes_finite_metrics_and_floors_can_fail() {
     assert!(finite(&r, "/metrics/stabilisation/rpe_deg/rms") >= 0.0);
     let hand = finite(&r, "/metrics/hands/error_cm/mean");
     assert!(hand > 0.0 && hand < 100.0, "hand error {hand} cm");
-    // hand3d's default lead_in ("extrapolate") gives every clip frame joints.
+    // hand3d's default lead_in ("drop") starts each trajectory at its first measured hand: the
+    // frames before it (the hand entering the view) carry no joints, and are counted.
     let hands = &r["metrics"]["hands"];
-    assert_eq!(hands["unjointed_frames"].as_u64(), Some(0), "{hands}");
-    assert!(hands["clip_frames"].as_u64().is_some_and(|n| n > 0), "{}", hands["clip_frames"]);
+    let (clip_frames, unjointed) = (hands["clip_frames"].as_u64(), hands["unjointed_frames"].as_u64());
+    assert!(clip_frames.is_some_and(|n| n > 0) && unjointed.is_some_and(|u| u < clip_frames.unwrap_or(0)), "{hands}");
     let acc = finite(&r, "/metrics/captions/accuracy");
     assert!((0.0..=1.0).contains(&acc));
     finite(&r, "/metrics/retrieval/mean_recall");

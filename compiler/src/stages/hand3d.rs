@@ -21,14 +21,16 @@
 //!
 //! A clip is extended back to where its hand enters the view ([`super::clips`]), and in those
 //! frames nothing has measured the hand. `lead_in` says what the trajectory holds there:
-//! - `"extrapolate"` (default): the first measured hand carried back at its fitted velocity.
-//!   On the full eval (seed 1, 244 such frames) it is 13.9 cm off the truth on average, up to
-//!   52 cm on box openings, whose hands come in on a curve; the whole hand error is 2.01 cm.
-//! - `"drop"`: the trajectory starts at the first measured frame, still in the clip's first
-//!   camera frame (where the first frame's descriptors are); hand error 1.47 cm. But the
-//!   executor's approach follows those frames: geometric Table 1 on the same index opened the
-//!   box in 5 of 10 scenes instead of 7 (the ground-truth oracle index, whose lead-in is true,
-//!   in 0 instead of 7); can, beer, phone, rack, wipe and light were the same either way.
+//! - `"drop"` (default): the trajectory starts at the first measured frame, still in the clip's
+//!   first camera frame (where the first frame's descriptors are). Hand error 1.47 cm on the
+//!   full eval (seed 1); the frames before the first measurement carry no joints.
+//! - `"extrapolate"`: the first measured hand carried back at its fitted velocity. On the same
+//!   eval (244 such frames) it is 13.9 cm off the truth on average, up to 52 cm on box openings,
+//!   whose hands come in on a curve; the whole hand error is 2.01 cm. Those frames made every
+//!   clip start at the hand entering the view, which the executor's mean of demonstrations in
+//!   normalised time leaned on (box 7 of 10 against 5 with "drop"); it now time-warps them onto
+//!   one another first (`rpx_executor::imitate::geometric::GeometricParams::warp_band`), and
+//!   "drop" opened the box in 6 (README, full Table 1).
 //!
 //! ```
 //! use rpx_compiler::stages::hand3d::window_median_depth;
@@ -62,7 +64,7 @@ static PARAMS: &[ParamSpec] = &[
     ParamSpec { name: "device_depth_dev_m", kind: ParamKind::Float, default: "0.04", doc: "joints whose surface depth disagrees with the device by more than this (background, an occluder) are not used for device_depth" },
     ParamSpec { name: "device_depth_window", kind: ParamKind::Int, default: "7", doc: "device_depth: the depth error applied to a frame is the median of those within this many frames of it" },
     ParamSpec { name: "extrapolate_fit_s", kind: ParamKind::Float, default: "0.3", doc: "clip frames after the last (with lead_in = \"extrapolate\", also before the first) measured frame carry the hand on at the velocity fitted to the measured frames within this long of it (0: hold the first/last joints)" },
-    ParamSpec { name: "lead_in", kind: ParamKind::Str, default: "\"extrapolate\"", doc: "clip frames before the hand's first measurement (it is entering the view, not reported yet): extrapolate: the first measured hand carried back at its fitted velocity (the executor's approach follows it) | drop: the trajectory starts at the first measured frame, still in the clip's first camera frame" },
+    ParamSpec { name: "lead_in", kind: ParamKind::Str, default: "\"drop\"", doc: "clip frames before the hand's first measurement (it is entering the view, not reported yet): drop: the trajectory starts at the first measured frame, still in the clip's first camera frame | extrapolate: the first measured hand carried back at its fitted velocity (13.9 cm off the truth there on the full eval)" },
 ];
 
 /// Median of the valid depths (within [lo, hi]) in the (2r+1)² window around (u, v).
