@@ -596,6 +596,41 @@ pub fn tilt_up(poses: &[GripperPose], up: &Vector3<f64>, steepness: f64) -> Vec<
         .collect()
 }
 
+/// [`tilt_up`] for a push: each pose turned by θ also has its grip site moved `contact_back`·sin θ
+/// back along its own untilted approach axis. A push's pose sits at the fitted tip of the
+/// index and middle fingers ([`hand_to_gripper`]), but the hand pushed with its fingers' whole
+/// length: a palm closing a door has its fingers up along the door, and turned level the
+/// gripper would meet the door at the fingertips' height — on the simulated microwave above
+/// the door's top edge (grip site 18 cm above the table, the door's top at 16 cm on the aligned
+/// scene 0). Moved back, the level fingers meet the door where the person's fingers lay on it.
+///
+/// ```
+/// use nalgebra::{UnitQuaternion, Vector3};
+/// use rpx_core::geometry::Pose;
+/// use rpx_executor::gripper::{tilt_push_up, GripperPose};
+/// // Fingers up, leaning 0.2 rad towards +x (approach axis z), pushing towards +x.
+/// let lean = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.2);
+/// let g = GripperPose { pose: Pose::from_parts(Vector3::new(0.6, 0.0, 0.2).into(), lean), opening: 0.0 };
+/// let t = tilt_push_up(&[g], &Vector3::z(), 0.0, 0.04);
+/// assert!((t[0].pose.rotation * Vector3::z()).z.abs() < 1e-9, "turned level");
+/// // Turned by θ = 90° − 0.2 rad: 0.04·sin θ back down the old finger axis.
+/// let back = 0.04 * 0.2f64.cos();
+/// assert!((t[0].pose.translation.z - (0.2 - back * 0.2f64.cos())).abs() < 1e-9);
+/// assert!((t[0].pose.translation.x - (0.6 - back * 0.2f64.sin())).abs() < 1e-9);
+/// ```
+pub fn tilt_push_up(poses: &[GripperPose], up: &Vector3<f64>, steepness: f64, contact_back: f64) -> Vec<GripperPose> {
+    tilt_up(poses, up, steepness)
+        .into_iter()
+        .zip(poses)
+        .map(|(mut t, g)| {
+            let (before, after) = (g.pose.rotation * Vector3::z(), t.pose.rotation * Vector3::z());
+            let sin_turn = before.cross(&after).norm().min(1.0);
+            t.pose.translation.vector -= before * (contact_back * sin_turn);
+            t
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

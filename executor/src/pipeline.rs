@@ -205,6 +205,10 @@ pub struct Config {
     /// not held out. Kept to the clip's end instead (the person's retreat included), the plan
     /// left the door 6–17° open (1 of 10 closed).
     pub push_through_m: f64,
+    /// A push tilted level ([`crate::gripper::tilt_push_up`]) meets the object up to this far
+    /// back along the fingers from their tips, m (× the sine of the turn): about half an adult's
+    /// index finger, MCP to tip (8–9 cm), the middle of what pushed.
+    pub push_tilt_contact_back_m: f64,
     /// A push (not a wipe) keeps only the poses from the first to the last within this of its
     /// median height ([`crate::gripper::keep_working_height`]), m; 0: all of them.
     pub push_working_drop: f64,
@@ -251,6 +255,7 @@ impl Default for Config {
             pick_min_steepness: Some(80f64.to_radians()),
             centring: Default::default(),
             push_through_m: 0.05,
+            push_tilt_contact_back_m: 0.04,
             push_working_drop: 0.03,
         }
     }
@@ -740,7 +745,9 @@ pub fn plan_command(index: &Index, models: &Models, obs: &Observation, command: 
         for deg in cfg.tilts_deg.iter().copied() {
             for (poses, t) in [(&nearer, turned), (&other, !turned)] {
                 let label = format!("{} (approach tilted to ≥ {deg:.0}° below level about the closing axis)", if t { " (half turn)" } else { "" });
-                variants.push((crate::gripper::tilt_up(poses, &up, deg.to_radians()), label));
+                let tilted = if push { crate::gripper::tilt_push_up(poses, &up, deg.to_radians(), cfg.push_tilt_contact_back_m) } else { crate::gripper::tilt_up(poses, &up, deg.to_radians()) };
+                let label = if push { format!("{label}, the contact {:.0} cm back along the fingers", cfg.push_tilt_contact_back_m * 100.0) } else { label };
+                variants.push((tilted, label));
             }
         }
     }
