@@ -207,7 +207,9 @@ pub struct Config {
     pub push_through_m: f64,
     /// A push tilted level ([`crate::gripper::tilt_push_up`]) meets the object up to this far
     /// back along the fingers from their tips, m (× the sine of the turn): about half an adult's
-    /// index finger, MCP to tip (8–9 cm), the middle of what pushed.
+    /// index finger, MCP to tip (8–9 cm), the middle of what pushed. The one value tried: on
+    /// the full eval's aligned microwave scenes 0–9 (seed 1) the door shut in 9 of 10 with it, 3
+    /// without; not held out.
     pub push_tilt_contact_back_m: f64,
     /// A push (not a wipe) keeps only the poses from the first to the last within this of its
     /// median height ([`crate::gripper::keep_working_height`]), m; 0: all of them.
