@@ -46,9 +46,13 @@ fn hands_stage_puts_the_clip_on_the_hand_frames() {
     assert!((29..=31).contains(&c.first_frame), "{c:?}");
     assert!((73..=75).contains(&c.last_frame), "{c:?}");
     // hand3d lifted the model's landmarks with the depth (a table plane 0.55–0.8 m away): every
-    // frame has 21 joints in front of the first camera, at the table's depth.
+    // frame from the hand's first measurement (lead_in = "drop"; at most a frame after the
+    // clip's start here) to the clip's end has 21 joints in front of the first camera, at the
+    // table's depth.
     let m = ix.trajectory(c).unwrap().expect("hand3d's trajectory is in the clip table");
-    assert_eq!(m.joints.len() as u64, c.last_frame - c.first_frame + 1);
+    assert_eq!(m.frames.last().copied(), Some(c.last_frame), "{:?}", m.frames);
+    assert!(m.frames.first().is_some_and(|&f| (c.first_frame..=c.first_frame + 1).contains(&f)), "{:?} ({c:?})", m.frames);
+    assert_eq!(m.joints.len(), m.frames.len());
     assert!(m.measured.iter().filter(|&&b| b).count() * 10 >= m.measured.len() * 9, "{:?}", m.measured);
     for j in m.joints.iter().flatten() {
         assert!(j.iter().all(|v| v.is_finite()) && (0.45..=0.95).contains(&j[2]), "{j:?}");
