@@ -227,11 +227,11 @@ fn combine(demos: &[Demonstration], live: &LivePoints, params: &GeometricParams,
 
     // Outliers against the per-frame median of the accepted demonstrations.
     let mut keep = accepted.clone();
-    let mut resampled = align(&keep);
+    let mut warped = align(&keep);
     loop {
-        let median = median_track(&keep.iter().filter_map(|&c| resampled[c].as_ref()).collect::<Vec<_>>());
+        let median = median_track(&keep.iter().filter_map(|&c| warped[c].as_ref()).collect::<Vec<_>>());
         for &c in &keep {
-            if let Some(h) = &resampled[c] {
+            if let Some(h) = &warped[c] {
                 fits[c].disagreement_m = track_distance(h, &median);
             }
         }
@@ -248,7 +248,7 @@ fn combine(demos: &[Demonstration], live: &LivePoints, params: &GeometricParams,
         };
         fits[drop].rejected = Some(format!("trajectory {:.3} m from the other demonstrations' median (limit {:.3} m)", fits[drop].disagreement_m, params.max_disagreement));
         keep.retain(|&c| c != drop);
-        resampled = align(&keep);
+        warped = align(&keep);
     }
 
     for &c in &keep {
@@ -267,7 +267,7 @@ fn combine(demos: &[Demonstration], live: &LivePoints, params: &GeometricParams,
             let mut p = Vector3::zeros();
             let mut conf = 0.0f64;
             for &c in &keep {
-                let Some(r) = &resampled[c] else { continue };
+                let Some(r) = &warped[c] else { continue };
                 let w = fits[c].weight;
                 let q = r[t].joints[j];
                 p += Vector3::new(q[0] as f64, q[1] as f64, q[2] as f64) * w;
