@@ -601,8 +601,8 @@ pub fn tilt_up(poses: &[GripperPose], up: &Vector3<f64>, steepness: f64) -> Vec<
 /// index and middle fingers ([`hand_to_gripper`]), but the hand pushed with its fingers' whole
 /// length: a palm closing a door has its fingers up along the door, and turned level the
 /// gripper would meet the door at the fingertips' height — on the simulated microwave above
-/// the door's top edge (grip site 18 cm above the table, the door's top at 16 cm on the aligned
-/// scene 0). Moved back, the level fingers meet the door where the person's fingers lay on it.
+/// the door's top edge (aligned scene 0: grip site 28 cm above the table, the door's top edge
+/// 26 cm). Moved back, the level fingers meet the door where the person's fingers lay on it.
 ///
 /// ```
 /// use nalgebra::{UnitQuaternion, Vector3};

@@ -1,6 +1,6 @@
-//! `hand3d` (per clip): the trajectory M of R+X — the manipulating hand's 21 joints in every clip
-//! frame (from its first measurement on with `lead_in = "drop"`), metric, in the clip's first
-//! camera frame ([`HandTrajectoryDoc`]).
+//! `hand3d` (per clip): the trajectory M of R+X — the manipulating hand's 21 joints in the clip's
+//! frames from its first measurement on (`lead_in = "drop"`, the default), metric, in the clip's
+//! first camera frame ([`HandTrajectoryDoc`]).
 //!
 //! Per frame, in that frame's camera:
 //! - device hand tracking (`hands` with `source = "device"`): its metric joints, moved along the
@@ -351,7 +351,7 @@ impl Stage for Hand3d {
         5
     }
     fn doc(&self) -> &'static str {
-        "metric 3D hand joints of the clip's frames (from the hand's first measurement on with lead_in = \"drop\") in the clip's first camera frame"
+        "metric 3D hand joints of the clip's frames from the hand's first measurement on (lead_in = \"drop\", the default), in the clip's first camera frame"
     }
     fn params(&self) -> &'static [ParamSpec] {
         PARAMS
